@@ -1,0 +1,5 @@
+import sys
+
+from qp_bimanual.cli import main
+
+sys.exit(main())

@@ -1,0 +1,201 @@
+"""Command line: ``qp-bimanual demo | replay | bench | robots``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+
+from qp_bimanual.errors import QPBimanualError
+
+
+def _add_robot_options(p: argparse.ArgumentParser) -> None:
+    from qp_bimanual.robot import DEFAULT_ROBOT
+
+    p.add_argument(
+        "--robot",
+        default=DEFAULT_ROBOT,
+        help="bundled robot name (see `qp-bimanual robots`) or a .toml record "
+        f"(default {DEFAULT_ROBOT})",
+    )
+    p.add_argument(
+        "--self-collision",
+        choices=("auto", "on", "off"),
+        default="auto",
+        help="self-collision avoidance (auto: the robot record's default)",
+    )
+    p.add_argument("--dt", type=float, default=0.01, help="control tick in s (default 0.01)")
+    p.add_argument("--scale", type=float, default=None, help="motion scale (default: robot record)")
+
+
+def _add_output_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--headless", action="store_true", help="no viewer; run faster than real time")
+    p.add_argument("--record", metavar="HTML", help="write a self-contained HTML replay of the run")
+    p.add_argument(
+        "--log", metavar="CSV", help="record the run (hand input, goals, commands, diagnostics)"
+    )
+    p.add_argument(
+        "--json", metavar="PATH", help="write the run summary as JSON to PATH ('-' = stdout)"
+    )
+    p.add_argument("--progress", action="store_true", help="show a progress bar")
+
+
+def _make_controller(args: argparse.Namespace):
+    from qp_bimanual.controller import ControllerConfig, SharedController
+    from qp_bimanual.retargeting import RetargetConfig
+    from qp_bimanual.robot import load_robot
+
+    robot = load_robot(args.robot)
+    config = ControllerConfig(
+        dt=args.dt,
+        self_collision={"auto": None, "on": True, "off": False}[args.self_collision],
+        retarget=RetargetConfig(motion_scale=args.scale),
+    )
+    return SharedController(robot, config)
+
+
+def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int:
+    from qp_bimanual.recorder import RunRecorder
+    from qp_bimanual.session import run_session
+
+    controller = _make_controller(args)
+    sinks = []
+    viewer = None
+    if not args.headless or args.record:
+        from qp_bimanual.viewer import MeshcatViewer
+
+        viewer = MeshcatViewer(controller.robot, record_path=args.record)
+        print(f"meshcat viewer: {viewer.url}", flush=True)
+        sinks.append(viewer)
+    recorder = None
+    if args.log:
+        recorder = RunRecorder(
+            args.log,
+            controller.robot.joint_names,
+            {"robot": controller.robot.name, "dt": controller.config.dt, **meta},
+        ).open()
+        sinks.append(recorder)
+    try:
+        summary = run_session(
+            source,
+            controller,
+            sinks=tuple(sinks),
+            realtime=realtime and not args.headless,
+            duration=getattr(args, "duration", None),
+            progress=args.progress,
+        )
+    finally:
+        if recorder is not None:
+            recorder.close()
+    if viewer is not None:
+        html = viewer.close()
+        if html is not None:
+            print(f"HTML replay written to {html}", file=sys.stderr)
+    if args.json == "-":
+        print(summary.to_json())
+    else:
+        if args.json:
+            Path(args.json).write_text(summary.to_json() + "\n")
+        print(summary.human())
+    return 0
+
+
+def cmd_demo(args: argparse.Namespace) -> int:
+    from qp_bimanual.input.sources import ScriptedBimanualSource
+
+    source = ScriptedBimanualSource(duration=args.duration, seed=args.seed)
+    return _run(args, source, realtime=True, meta={"source": "scripted demo", "seed": args.seed})
+
+
+def cmd_replay(args: argparse.Namespace) -> int:
+    from qp_bimanual.input.sources import ReplaySource
+    from qp_bimanual.input.trajectory_file import read_trajectory
+
+    trajectory = read_trajectory(args.file)
+    source = ReplaySource(trajectory, max_sample_age=args.max_sample_age)
+    args.duration = None
+    return _run(args, source, realtime=not args.headless, meta={"source": str(args.file)})
+
+
+def cmd_bench(args: argparse.Namespace) -> int:
+    from qp_bimanual.bench import format_table, run_benchmarks
+
+    results = run_benchmarks(ticks=args.ticks, robots=args.robots, seed=args.seed)
+    if args.json == "-":
+        print(json.dumps(results, indent=2))
+        return 0
+    if args.json:
+        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
+    print(format_table(results))
+    return 0
+
+
+def cmd_robots(args: argparse.Namespace) -> int:
+    from qp_bimanual.robot import available_robots, load_description
+
+    for name in available_robots():
+        d = load_description(name)
+        sc = "on" if d.self_collision.enabled else "off"
+        print(
+            f"{name:12s} {len(d.controlled_joints):2d} DoF  "
+            f"self-collision {sc} by default  {d.urdf_path}"
+        )
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="qp-bimanual",
+        description="Shared-control bimanual manipulation with a constrained-QP IK (placo).",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    demo = sub.add_parser("demo", help="the robot follows a scripted two-hand motion")
+    _add_robot_options(demo)
+    _add_output_options(demo)
+    demo.add_argument("--duration", type=float, default=20.0, help="seconds of motion (default 20)")
+    demo.add_argument("--seed", type=int, default=0, help="seed of the motion's tremor noise")
+    demo.set_defaults(func=cmd_demo)
+
+    replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
+    replay.add_argument("file", type=Path, help="hand-trajectory file (SPEC section 9 format)")
+    _add_robot_options(replay)
+    _add_output_options(replay)
+    replay.add_argument(
+        "--max-sample-age",
+        type=float,
+        default=0.1,
+        help="samples older than this (s) at a tick are stale and ignored (default 0.1)",
+    )
+    replay.set_defaults(func=cmd_replay)
+
+    bench = sub.add_parser("bench", help="per-stage timing of the control tick (median, p99)")
+    bench.add_argument("--ticks", type=int, default=3000, help="ticks per configuration")
+    bench.add_argument("--robots", nargs="*", default=None, help="robots (default: all bundled)")
+    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument(
+        "--json", metavar="PATH", help="also write results as JSON ('-' = stdout only)"
+    )
+    bench.set_defaults(func=cmd_bench)
+
+    robots = sub.add_parser("robots", help="list the bundled robots")
+    robots.set_defaults(func=cmd_robots)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except QPBimanualError as exc:
+        print(f"qp-bimanual: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

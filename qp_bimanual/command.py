@@ -1,0 +1,76 @@
+"""What one control tick produces: the joint command, the goals and diagnostics."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qp_bimanual.hands import HandFrame
+
+# Stages timed every tick (µs). "tick" is the whole SharedController.step call.
+TIMED_STAGES: tuple[str, ...] = ("retarget", "policy", "qp", "safety", "tick")
+
+
+@dataclass(frozen=True, slots=True)
+class TickDiagnostics:
+    """Per-tick health of the loop.
+
+    Attributes:
+        tick: tick index (0-based).
+        qp_status: ``"ok"``; ``"soft_fallback"`` (the full problem failed, the soft-only
+            problem was used); or ``"hold"`` (both failed, the last command is held).
+        qp_error: message of the solver failure this tick (``""`` if none).
+        limit_violations: joints whose solver output left [q_min, q_max] (before the
+            safety clamp; must be 0).
+        velocity_violations: joints whose solver output exceeded v_max·dt (before the
+            safety clamp; must be 0).
+        invalid_hands: (2,) per side, True when this tick's sample was unusable.
+        invalid_reason: why (``""`` if valid).
+        rejected_jumps: (2,) per side, True when a tracker jump was absorbed this tick.
+        timing_us: stage → duration (µs), keys :data:`TIMED_STAGES`.
+        position_error_m / orientation_error_rad: (2,) end effector vs goal, after the
+            step.
+    """
+
+    tick: int
+    qp_status: str
+    qp_error: str
+    limit_violations: int
+    velocity_violations: int
+    invalid_hands: np.ndarray
+    invalid_reason: str
+    rejected_jumps: np.ndarray
+    timing_us: dict[str, float]
+    position_error_m: np.ndarray
+    orientation_error_rad: np.ndarray
+
+
+@dataclass(frozen=True, slots=True)
+class Command:
+    """The output of one tick.
+
+    Attributes:
+        t: tick time (s).
+        joint_names: controlled joints (waist, left arm, right arm order).
+        q: commanded joint positions (rad), within limits.
+        dq: commanded joint velocities (rad/s), |dq| <= v_max.
+        T_world_goal: (2, 4, 4) end-effector goals in the robot world, row ``Side``.
+        T_world_ee: (2, 4, 4) end-effector poses reached by ``q``.
+        engaged: (2,) which arms follow their hand (clutch state).
+        hand_frame: the input sample this tick used.
+        diagnostics: see :class:`TickDiagnostics`.
+        T_world_hand: (2, 4, 4) the operator's hands mapped into the robot world (NaN
+            for an invalid hand), for display.
+    """
+
+    t: float
+    joint_names: tuple[str, ...]
+    q: np.ndarray
+    dq: np.ndarray
+    T_world_goal: np.ndarray
+    T_world_ee: np.ndarray
+    engaged: np.ndarray
+    hand_frame: HandFrame
+    diagnostics: TickDiagnostics
+    T_world_hand: np.ndarray | None = None

@@ -1,0 +1,237 @@
+"""The shared controller: one object, one ``step(hand_frame) -> Command`` per tick.
+
+Stages of a tick (each timed, µs): ``retarget`` (hand → goals), ``policy`` (goals →
+task set), ``qp`` (task set → Δq, placo), ``safety`` (verify and enforce limits), and
+``tick`` (the whole call). The controller is deterministic for a given input sequence.
+
+Safety contract: every emitted command satisfies q_min ≤ q ≤ q_max and
+|q − q_prev| ≤ v_max·dt. The QP already enforces both; the safety stage *verifies* the
+solver output, counts any violation (expected: zero) and enforces the bounds anyway, so
+a solver bug can never reach the robot.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qp_bimanual.backends.qp import PlacoQPBackend
+from qp_bimanual.command import Command, TickDiagnostics
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.hands import SIDES, HandFrame, Side
+from qp_bimanual.policy import MimicryPolicy, MimicryWeights
+from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
+from qp_bimanual.robot.loader import LoadedRobot
+from qp_bimanual.tasks import SelfCollisionAvoidance
+
+# Numerical slack when *verifying* the solver output: QP solvers meet bounds to ~1e-9.
+LIMIT_TOLERANCE = 1e-7  # [rad]
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """Everything that shapes the loop (validated on construction).
+
+    Attributes:
+        dt: control tick [s] (100 Hz default, in scenario time).
+        weights: task weights of the default (mimicry) task set.
+        self_collision: avoid self-collisions; ``None`` = the robot record's default.
+        self_collision_margin / self_collision_trigger: [m]; ``None`` = the record's.
+        retarget: retargeting settings.
+        auto_engage: engage both arms at the first valid sample.
+    """
+
+    dt: float = 0.01  # [s]
+    weights: MimicryWeights = field(default_factory=MimicryWeights)
+    self_collision: bool | None = None
+    self_collision_margin: float | None = None  # [m]
+    self_collision_trigger: float | None = None  # [m]
+    retarget: RetargetConfig = field(default_factory=RetargetConfig)
+    auto_engage: bool = True
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
+            raise ConfigError(f"ControllerConfig.dt must be in [1e-4, 0.1] s, got {self.dt!r}")
+
+
+@dataclass
+class LoopStats:
+    """Counters over the controller's lifetime."""
+
+    ticks: int = 0
+    invalid_samples: int = 0  # ticks whose sample had at least one unusable hand
+    qp_failures: int = 0  # ticks whose full QP failed (soft fallback or hold)
+    soft_fallbacks: int = 0
+    holds: int = 0
+    limit_violations: int = 0  # joint-ticks, solver output outside position limits
+    velocity_violations: int = 0  # joint-ticks, solver output above v_max·dt
+    rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
+
+
+def _pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-side position error [m] and rotation angle [rad] between (2, 4, 4) poses.
+
+    angle = acos((trace(R_aᵀ R_b) − 1) / 2) with trace(R_aᵀ R_b) = Σ_ij R_a[ij] R_b[ij].
+    Plain floats: for two 4x4 matrices this is several times cheaper than NumPy calls.
+    """
+    position, angle = [], []
+    for A, B in zip(T_a.tolist(), T_b.tolist()):
+        position.append(math.dist((A[0][3], A[1][3], A[2][3]), (B[0][3], B[1][3], B[2][3])))
+        trace = sum(A[i][j] * B[i][j] for i in range(3) for j in range(3))
+        angle.append(math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0)))))
+    return np.array(position), np.array(angle)
+
+
+class SharedController:
+    """Hand frames in, safe joint commands out."""
+
+    def __init__(self, robot: LoadedRobot, config: ControllerConfig | None = None) -> None:
+        self.robot = robot
+        self.config = config = config or ControllerConfig()
+        sc_record = robot.description.self_collision
+        use_sc = sc_record.enabled if config.self_collision is None else config.self_collision
+        if use_sc and not sc_record.pairs:
+            raise ConfigError(
+                f"self-collision avoidance requested but robot {robot.name!r} lists no "
+                "self_collision.pairs in its record"
+            )
+        self.self_collision = (
+            SelfCollisionAvoidance(
+                "self_collision",
+                margin=config.self_collision_margin
+                if config.self_collision_margin is not None
+                else sc_record.margin,
+                trigger=config.self_collision_trigger
+                if config.self_collision_trigger is not None
+                else sc_record.trigger,
+            )
+            if use_sc
+            else None
+        )
+        scale = config.retarget.motion_scale or robot.description.motion_scale
+        self.retargeter = MimicryRetargeter(
+            robot.description.R_world_tracking, scale, config.retarget
+        )
+        self.backend = PlacoQPBackend(robot, config.dt)
+        self._max_step = robot.v_max * config.dt  # [rad] per tick
+        self._ee_frames = tuple((side, robot.ee_frame(side)) for side in SIDES)
+        self.stats = LoopStats()
+        self.reset()
+
+    def reset(self, q: np.ndarray | None = None) -> None:
+        """Back to ``q`` (default: the ready posture), goals at the end effectors, disengaged."""
+        q0 = self.robot.q_ready if q is None else np.asarray(q, dtype=float)
+        if q0.shape != (self.robot.n_joints,):
+            raise ConfigError(f"reset: q must have {self.robot.n_joints} entries, got {q0.shape}")
+        self.q = np.clip(q0, self.robot.q_lower, self.robot.q_upper)
+        self.robot.set_q(self.q)
+        self.T_world_ee = self._ee_poses()
+        self.retargeter.reset_goals(self.T_world_ee)
+        self.policy = MimicryPolicy(self.robot, self.config.weights, self.self_collision)
+        self.tick = 0
+        if self.config.auto_engage:
+            self.retargeter.engage()
+
+    def engage(self, sides: tuple[Side, ...] = SIDES) -> None:
+        """Engage arms: they start following their hand at the next valid sample."""
+        self.retargeter.engage(sides)
+
+    def disengage(self, sides: tuple[Side, ...] = SIDES) -> None:
+        """Clutch out: the goals of ``sides`` freeze."""
+        self.retargeter.disengage(sides)
+
+    def _ee_poses(self) -> np.ndarray:
+        """(2, 4, 4) end-effector poses of the model's current configuration."""
+        get = self.robot.wrapper.get_T_world_frame
+        out = np.empty((2, 4, 4))
+        for side, frame in self._ee_frames:
+            out[side] = get(frame)
+        return out
+
+    def step(self, frame: HandFrame, t: float | None = None) -> Command:
+        """Run one control tick on ``frame`` and return the command.
+
+        ``t`` is the tick time [s] (default: the sample time ``frame.t``); a loop that
+        resamples a source at a fixed rate passes its own tick time.
+        """
+        clock = time.perf_counter
+        t_start = clock()
+        robot, dt = self.robot, self.config.dt
+        retarget = self.retargeter.update(frame, self.T_world_ee)
+        t_retarget = clock()
+
+        task_set = self.policy.task_set(retarget.T_world_goal)
+        t_policy = clock()
+
+        result = self.backend.solve(task_set)
+        t_qp = clock()
+
+        # Safety: verify the solver output, count, then enforce (never trust blindly).
+        q_prev = self.q
+        lower = np.maximum(robot.q_lower, q_prev - self._max_step)
+        upper = np.minimum(robot.q_upper, q_prev + self._max_step)
+        q_cmd = np.clip(result.q, lower, upper)
+        limit_violations = velocity_violations = 0
+        if np.max(np.abs(q_cmd - result.q)) > LIMIT_TOLERANCE:  # rare: count what was wrong
+            outside = (result.q < robot.q_lower - LIMIT_TOLERANCE) | (
+                result.q > robot.q_upper + LIMIT_TOLERANCE
+            )
+            too_fast = np.abs(result.q - q_prev) > self._max_step + LIMIT_TOLERANCE
+            limit_violations = int(np.count_nonzero(outside))
+            velocity_violations = int(np.count_nonzero(too_fast))
+        if result.status == "ok" and not (q_cmd != result.q).any():
+            robot.wrapper.update_kinematics()  # the solver already wrote q_cmd into the model
+        else:
+            robot.set_q(q_cmd)
+        self.q = q_cmd
+        self.T_world_ee = T_ee = self._ee_poses()
+        t_safety = clock()
+
+        position_error, orientation_error = _pose_errors(T_ee, retarget.T_world_goal)
+        stats = self.stats
+        stats.ticks += 1
+        stats.invalid_samples += int(not frame.all_valid)
+        stats.qp_failures += int(result.status != "ok")
+        stats.soft_fallbacks += int(result.status == "soft_fallback")
+        stats.holds += int(result.status == "hold")
+        stats.limit_violations += limit_violations
+        stats.velocity_violations += velocity_violations
+        stats.rejected_jumps += int(retarget.rejected_jump.sum())
+        t_end = clock()
+        timing = {
+            "retarget": (t_retarget - t_start) * 1e6,
+            "policy": (t_policy - t_retarget) * 1e6,
+            "qp": (t_qp - t_policy) * 1e6,
+            "safety": (t_safety - t_qp) * 1e6,
+            "tick": (t_end - t_start) * 1e6,
+        }
+        diagnostics = TickDiagnostics(
+            tick=self.tick,
+            qp_status=result.status,
+            qp_error=result.error,
+            limit_violations=limit_violations,
+            velocity_violations=velocity_violations,
+            invalid_hands=~frame.valid,
+            invalid_reason=frame.invalid_reason,
+            rejected_jumps=retarget.rejected_jump,
+            timing_us=timing,
+            position_error_m=position_error,
+            orientation_error_rad=orientation_error,
+        )
+        command = Command(
+            t=frame.t if t is None else t,
+            joint_names=robot.joint_names,
+            q=q_cmd.copy(),
+            dq=(q_cmd - q_prev) / dt,
+            T_world_goal=retarget.T_world_goal,
+            T_world_ee=T_ee,
+            engaged=retarget.engaged,
+            hand_frame=frame,
+            diagnostics=diagnostics,
+            T_world_hand=retarget.T_world_hand,
+        )
+        self.tick += 1
+        return command

@@ -1,0 +1,168 @@
+"""Small, allocation-light rigid-body helpers (NumPy).
+
+Conventions used across the package:
+
+* quaternions are ``(x, y, z, w)`` (the SPEC section 9 file order), unit norm;
+* a pose is a 4x4 homogeneous matrix ``T_a_b`` mapping coordinates in frame b to frame a;
+* rotation vectors (``log`` of a rotation) are in radians.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+_EPS = 1e-12
+
+
+def quat_normalize(q: np.ndarray) -> np.ndarray:
+    """Return q / ‖q‖; raises ValueError for a zero or non-finite quaternion."""
+    n = float(np.linalg.norm(q))
+    if not math.isfinite(n) or n < 1e-9:
+        raise ValueError(f"quaternion {q} is zero or not finite")
+    return np.asarray(q, dtype=float) / n
+
+
+def quat_to_matrix(q: np.ndarray | list[float]) -> np.ndarray:
+    """Rotation matrix of the unit quaternion (x, y, z, w)."""
+    x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy)],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx)],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy)],
+        ]
+    )
+
+
+def pose_from_floats(p: list[float], q: list[float], scale: float = 1.0) -> np.ndarray:
+    """4x4 pose [R(q), scale·p; 0, 1] from Python floats (one array allocation: this is
+    on the per-tick path, where each NumPy call costs about a microsecond)."""
+    x, y, z, w = q
+    xx, yy, zz = x * x, y * y, z * z
+    xy, xz, yz = x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.array(
+        [
+            [1.0 - 2.0 * (yy + zz), 2.0 * (xy - wz), 2.0 * (xz + wy), scale * p[0]],
+            [2.0 * (xy + wz), 1.0 - 2.0 * (xx + zz), 2.0 * (yz - wx), scale * p[1]],
+            [2.0 * (xz - wy), 2.0 * (yz + wx), 1.0 - 2.0 * (xx + yy), scale * p[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w >= 0, of a rotation matrix (Shepperd's method)."""
+    m00, m11, m22 = R[0, 0], R[1, 1], R[2, 2]
+    tr = m00 + m11 + m22
+    if tr > 0.0:
+        s = math.sqrt(tr + 1.0) * 2.0
+        q = np.array(
+            [(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s]
+        )
+    elif m00 > m11 and m00 > m22:
+        s = math.sqrt(1.0 + m00 - m11 - m22) * 2.0
+        q = np.array(
+            [0.25 * s, (R[0, 1] + R[1, 0]) / s, (R[0, 2] + R[2, 0]) / s, (R[2, 1] - R[1, 2]) / s]
+        )
+    elif m11 > m22:
+        s = math.sqrt(1.0 + m11 - m00 - m22) * 2.0
+        q = np.array(
+            [(R[0, 1] + R[1, 0]) / s, 0.25 * s, (R[1, 2] + R[2, 1]) / s, (R[0, 2] - R[2, 0]) / s]
+        )
+    else:
+        s = math.sqrt(1.0 + m22 - m00 - m11) * 2.0
+        q = np.array(
+            [(R[0, 2] + R[2, 0]) / s, (R[1, 2] + R[2, 1]) / s, 0.25 * s, (R[1, 0] - R[0, 1]) / s]
+        )
+    if q[3] < 0.0:
+        q = -q
+    return q / np.linalg.norm(q)
+
+
+def rotation_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector ω (rad) with exp([ω]×) = R, ‖ω‖ ∈ [0, π]."""
+    cos_angle = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))
+    angle = math.acos(cos_angle)
+    if angle < 1e-7:
+        return 0.5 * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if angle > math.pi - 1e-6:
+        # Near π the antisymmetric part vanishes; recover the axis from the symmetric part.
+        q = matrix_to_quat(R)
+        axis = q[:3] / max(np.linalg.norm(q[:3]), _EPS)
+        return axis * angle
+    factor = angle / (2.0 * math.sin(angle))
+    return factor * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+
+
+def rotation_angle(R: np.ndarray) -> float:
+    """Angle (rad) of the rotation R, in [0, π]."""
+    return math.acos(max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0))))
+
+
+def quat_log_relative(q_prev: np.ndarray, q_now: np.ndarray) -> np.ndarray:
+    """Rotation vector of q_prev⁻¹ q_now (rad), taking the shorter of ±q."""
+    return rotation_log(quat_to_matrix(q_prev).T @ quat_to_matrix(q_now))
+
+
+def make_pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """4x4 homogeneous matrix from rotation R (3x3) and translation p (m)."""
+    T = np.eye(4)
+    T[:3, :3] = R
+    T[:3, 3] = p
+    return T
+
+
+def pose_from_pos_quat(p: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """4x4 pose from position (m) and unit quaternion (x, y, z, w)."""
+    return make_pose(quat_to_matrix(q), p)
+
+
+def pose_inverse(T: np.ndarray) -> np.ndarray:
+    """Inverse of a rigid transform."""
+    R = T[:3, :3]
+    Ti = np.eye(4)
+    Ti[:3, :3] = R.T
+    Ti[:3, 3] = -R.T @ T[:3, 3]
+    return Ti
+
+
+def pose_error(T_a: np.ndarray, T_b: np.ndarray) -> tuple[float, float]:
+    """Position error (m) and rotation angle (rad) between two poses."""
+    dp = float(np.linalg.norm(T_a[:3, 3] - T_b[:3, 3]))
+    return dp, rotation_angle(T_a[:3, :3].T @ T_b[:3, :3])
+
+
+def rpy_to_matrix(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """R = Rz(yaw) Ry(pitch) Rx(roll) (URDF convention), angles in rad."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return np.array(
+        [
+            [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
+            [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
+            [-sp, cp * sr, cp * cr],
+        ]
+    )
+
+
+def matrix_to_rpy(R: np.ndarray) -> np.ndarray:
+    """Inverse of :func:`rpy_to_matrix` (roll, pitch, yaw in rad)."""
+    pitch = math.atan2(-R[2, 0], math.hypot(R[0, 0], R[1, 0]))
+    if abs(math.cos(pitch)) < 1e-9:
+        return np.array([math.atan2(-R[1, 2], R[1, 1]), pitch, 0.0])
+    return np.array([math.atan2(R[2, 1], R[2, 2]), pitch, math.atan2(R[1, 0], R[0, 0])])
+
+
+def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues' formula: rotation of ``angle`` rad about the unit ``axis``."""
+    a = np.asarray(axis, dtype=float)
+    a = a / np.linalg.norm(a)
+    K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
+    return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)

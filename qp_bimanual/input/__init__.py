@@ -1,0 +1,32 @@
+"""Hand input: trajectory files (SPEC section 9), file replay and the scripted demo source."""
+
+from qp_bimanual.input.sources import SCRIPT_PERIOD, ReplaySource, ScriptedBimanualSource, min_jerk
+from qp_bimanual.input.trajectory_file import (
+    HAND_COLUMNS,
+    LABEL_COLUMN,
+    NPZ_ARRAYS,
+    POSE_FIELDS,
+    REQUIRED_COLUMNS,
+    TIME_COLUMN,
+    HandTrajectory,
+    pose_columns,
+    read_trajectory,
+    write_trajectory,
+)
+
+__all__ = [
+    "HAND_COLUMNS",
+    "LABEL_COLUMN",
+    "NPZ_ARRAYS",
+    "POSE_FIELDS",
+    "REQUIRED_COLUMNS",
+    "SCRIPT_PERIOD",
+    "TIME_COLUMN",
+    "HandTrajectory",
+    "ReplaySource",
+    "ScriptedBimanualSource",
+    "min_jerk",
+    "pose_columns",
+    "read_trajectory",
+    "write_trajectory",
+]

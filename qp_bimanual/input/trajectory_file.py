@@ -1,0 +1,401 @@
+"""Hand-trajectory files (SPEC section 9): CSV with a header row, or the equivalent NPZ.
+
+CSV columns (extra columns are ignored, ``label`` is optional)::
+
+    t,left_x,left_y,left_z,left_qx,left_qy,left_qz,left_qw,right_x,...,right_qw[,label]
+
+``t`` in seconds, strictly increasing; positions in metres and quaternions (x, y, z, w) in
+the operator's tracking frame. A NaN/Inf value or a zero quaternion does not reject the
+file: that hand's sample is kept and marked invalid (:meth:`HandFrame.from_poses` rules).
+
+Error rows: for a CSV, ``row`` in :class:`TrajectoryFileError` is the line number in the
+file (the header is row 1, the first sample row 2); for an NPZ it is the 1-based sample
+number. Floats are written with ``repr`` (shortest round-trip form), so write→read is
+bit-exact for finite values.
+"""
+
+from __future__ import annotations
+
+import csv
+import os
+import zipfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import NoReturn
+
+import numpy as np
+
+from qp_bimanual.actions import ACTION_LABELS
+from qp_bimanual.errors import TrajectoryFileError
+from qp_bimanual.hands import SIDES, HandFrame
+
+POSE_FIELDS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
+"""Per-hand column suffixes: position (m) then quaternion (x, y, z, w)."""
+TIME_COLUMN = "t"
+LABEL_COLUMN = "label"
+
+_ZERO_QUAT_NORM = 1e-9  # same threshold as HandFrame.from_poses
+_UNIT_TOL = 1e-12  # a norm this close to 1 is kept as stored (idempotent normalisation)
+_LABELS = {label: label for label in ACTION_LABELS}
+
+
+def pose_columns(prefix: str = "") -> tuple[str, ...]:
+    """``{prefix}{side}_{field}`` for every side and :data:`POSE_FIELDS` (14 names)."""
+    return tuple(f"{prefix}{side.label}_{f}" for side in SIDES for f in POSE_FIELDS)
+
+
+HAND_COLUMNS: tuple[str, ...] = pose_columns()
+REQUIRED_COLUMNS: tuple[str, ...] = (TIME_COLUMN, *HAND_COLUMNS)
+"""The SPEC section 9 columns every file must have (``label`` is optional)."""
+NPZ_ARRAYS: tuple[str, ...] = (
+    TIME_COLUMN,
+    *(f"{side.label}_{kind}" for side in SIDES for kind in ("pos", "quat")),
+)
+"""Required NPZ arrays: ``t`` (N,), ``<side>_pos`` (N, 3), ``<side>_quat`` (N, 4)."""
+
+
+@dataclass(frozen=True)
+class HandTrajectory:
+    """A sampled two-hand trajectory.
+
+    Attributes:
+        t: (N,) sample times (s), finite and strictly increasing.
+        position: (N, 2, 3) hand positions (m), index ``[i, Side]``.
+        quaternion: (N, 2, 4) quaternions (x, y, z, w), unit norm where ``valid``;
+            invalid hands keep the values as read.
+        valid: (N, 2) per-hand validity.
+        labels: per-sample action label (``None`` where unlabelled), or ``None`` when
+            the source has no label column.
+        path: the file it was read from (``None`` if built in memory).
+    """
+
+    t: np.ndarray
+    position: np.ndarray
+    quaternion: np.ndarray
+    valid: np.ndarray
+    labels: tuple[str | None, ...] | None = None
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        n = self.t.shape[0]
+        shapes = {
+            "t": (self.t.shape, (n,)),
+            "position": (self.position.shape, (n, 2, 3)),
+            "quaternion": (self.quaternion.shape, (n, 2, 4)),
+            "valid": (self.valid.shape, (n, 2)),
+        }
+        for name, (got, want) in shapes.items():
+            if got != want:
+                raise ValueError(f"HandTrajectory.{name} has shape {got}, expected {want}")
+        if self.labels is not None and len(self.labels) != n:
+            raise ValueError(f"HandTrajectory.labels has {len(self.labels)} entries, expected {n}")
+
+    @staticmethod
+    def from_arrays(
+        t: np.ndarray,
+        position: np.ndarray,
+        quaternion: np.ndarray,
+        labels: Sequence[str | None] | None = None,
+        path: str | os.PathLike[str] | None = None,
+    ) -> HandTrajectory:
+        """Validate raw arrays (as a file would be) and build a trajectory.
+
+        Raises :class:`TrajectoryFileError` (row = 1-based sample number) for
+        non-finite or non-increasing times and unknown labels.
+        """
+        where = Path(path) if path is not None else "<arrays>"
+        t = np.array(t, dtype=float).reshape(-1)
+        n = t.shape[0]
+        position = np.array(position, dtype=float).reshape(n, 2, 3)
+        quaternion = np.array(quaternion, dtype=float).reshape(n, 2, 4)
+        _check_times(where, t, np.arange(1, n + 1))
+        if labels is not None:
+            labels = tuple(labels)
+            if len(labels) != n:
+                raise TrajectoryFileError(where, f"{len(labels)} labels for {n} samples")
+            for i, label in enumerate(labels):
+                if label is not None and label not in _LABELS:
+                    raise TrajectoryFileError(where, _unknown_label(label), i + 1)
+        quaternion, valid = _normalise(position, quaternion)
+        return HandTrajectory(t, position, quaternion, valid, labels, _as_path(path))
+
+    def __len__(self) -> int:
+        return int(self.t.shape[0])
+
+    @property
+    def duration(self) -> float:
+        """``t[-1] - t[0]`` (s)."""
+        return float(self.t[-1] - self.t[0])
+
+    def frame(self, i: int) -> HandFrame:
+        """Sample ``i`` as a :class:`HandFrame` (arrays copied, reasons as from_poses)."""
+        valid = self.valid[i].copy()
+        reasons: list[str] = []
+        for side in SIDES:
+            if valid[side]:
+                continue
+            finite = (
+                np.isfinite(self.position[i, side]).all()
+                and np.isfinite(self.quaternion[i, side]).all()
+            )
+            reasons.append(f"{side.label}: {'zero quaternion' if finite else 'non-finite value'}")
+        label = None if self.labels is None else self.labels[i]
+        return HandFrame(
+            float(self.t[i]),
+            self.position[i].copy(),
+            self.quaternion[i].copy(),
+            valid,
+            label,
+            "; ".join(reasons),
+        )
+
+
+def read_trajectory(path: str | os.PathLike[str]) -> HandTrajectory:
+    """Read a ``.csv`` or ``.npz`` hand-trajectory file (SPEC section 9).
+
+    Raises :class:`TrajectoryFileError` naming the file, the row (CSV: line number,
+    header = 1; NPZ: 1-based sample number) and the problem.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix not in (".csv", ".npz"):
+        raise TrajectoryFileError(p, f"unsupported file type {p.suffix!r} (expected .csv or .npz)")
+    if not p.exists():
+        raise TrajectoryFileError(p, "file not found")
+    if p.is_dir():
+        raise TrajectoryFileError(p, "is a directory, not a trajectory file")
+    return _read_csv(p) if suffix == ".csv" else _read_npz(p)
+
+
+def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None:
+    """Write ``traj`` as ``.csv`` (repr floats, ``label`` column iff labels) or ``.npz``.
+
+    Unlabelled samples of a labelled trajectory are written as an empty label.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    labels = None if traj.labels is None else ["" if s is None else s for s in traj.labels]
+    if suffix == ".npz":
+        arrays: dict[str, np.ndarray] = {TIME_COLUMN: np.asarray(traj.t, dtype=float)}
+        for side in SIDES:
+            arrays[f"{side.label}_pos"] = np.asarray(traj.position[:, side], dtype=float)
+            arrays[f"{side.label}_quat"] = np.asarray(traj.quaternion[:, side], dtype=float)
+        if labels is not None:
+            arrays[LABEL_COLUMN] = np.array(labels, dtype=str)
+        with open(p, "wb") as f:
+            np.savez(f, **arrays)
+        return
+    if suffix != ".csv":
+        raise TrajectoryFileError(p, f"unsupported file type {p.suffix!r} (expected .csv or .npz)")
+    n = len(traj)
+    values = np.concatenate(
+        [
+            np.asarray(traj.t, dtype=float).reshape(n, 1),
+            np.concatenate([traj.position, traj.quaternion], axis=2).reshape(n, 14),
+        ],
+        axis=1,
+    ).tolist()
+    header = list(REQUIRED_COLUMNS) + ([LABEL_COLUMN] if labels is not None else [])
+    with open(p, "w", newline="", encoding="utf-8") as f:
+        writer = csv.writer(f, lineterminator="\n")
+        writer.writerow(header)
+        for i, row in enumerate(values):
+            cells = [repr(v) for v in row]
+            if labels is not None:
+                cells.append(labels[i])
+            writer.writerow(cells)
+
+
+# --------------------------------------------------------------------------------------
+# Internals
+
+
+def _as_path(path: str | os.PathLike[str] | None) -> Path | None:
+    return None if path is None else Path(path)
+
+
+def _unknown_label(label: str) -> str:
+    return f"unknown label {label!r} (valid labels: {', '.join(ACTION_LABELS)})"
+
+
+def _normalise(position: np.ndarray, quaternion: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per-hand validity and unit quaternions, vectorised over (N, 2).
+
+    A hand is invalid if any value is non-finite or ‖q‖ < 1e-9. Valid quaternions with
+    |‖q‖ − 1| > 1e-12 are divided by ‖q‖ (others kept bit-for-bit, so re-reading a
+    written file changes nothing). The norm is computed scaled, so it cannot overflow.
+    """
+    finite = np.isfinite(position).all(axis=-1) & np.isfinite(quaternion).all(axis=-1)
+    quaternion = quaternion.copy()
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        scale = np.abs(quaternion).max(axis=-1)
+        safe = np.where(finite & (scale > 0.0), scale, 1.0)
+        norm = scale * np.sqrt(np.sum((quaternion / safe[..., None]) ** 2, axis=-1))
+    valid = finite & (norm >= _ZERO_QUAT_NORM)
+    rescale = valid & (np.abs(norm - 1.0) > _UNIT_TOL)
+    quaternion[rescale] /= norm[rescale][:, None]
+    return quaternion, valid
+
+
+def _check_times(path: object, t: np.ndarray, rows: np.ndarray) -> None:
+    """Raise for the first non-finite or non-increasing time; ``rows[i]`` names sample i."""
+    bad = np.flatnonzero(~np.isfinite(t))
+    if bad.size:
+        i = int(bad[0])
+        raise TrajectoryFileError(path, f"time t is not finite ({float(t[i])!r})", int(rows[i]))
+    back = np.flatnonzero(np.diff(t) <= 0.0)
+    if back.size:
+        i = int(back[0]) + 1
+        raise TrajectoryFileError(
+            path,
+            f"time {float(t[i])!r} s is not after the previous sample's {float(t[i - 1])!r} s "
+            "(t must be strictly increasing)",
+            int(rows[i]),
+        )
+
+
+def _bad_value(
+    path: Path, line: int, row: list[str], header: list[str], idx: list[int]
+) -> NoReturn:
+    """Raise for the first cell of ``row`` (at columns ``idx``) that is not a float."""
+    for j in idx:
+        cell = row[j]
+        try:
+            float(cell)
+        except ValueError:
+            problem = (
+                f"empty value in column {header[j]!r}"
+                if not cell.strip()
+                else f"non-numeric value {cell!r} in column {header[j]!r}"
+            )
+            raise TrajectoryFileError(path, problem, line) from None
+    raise AssertionError("unreachable: no bad cell found")  # pragma: no cover
+
+
+def _read_csv(path: Path) -> HandTrajectory:
+    values: list[list[float]] = []
+    lines: list[int] = []
+    labels: list[str | None] = []
+    try:
+        with open(path, newline="", encoding="utf-8-sig") as f:
+            reader = csv.reader(f)
+            header = next(reader, None)
+            if header is None:
+                raise TrajectoryFileError(
+                    path, f"file is empty (expected a header row: {','.join(REQUIRED_COLUMNS)})"
+                )
+            header = [h.strip() for h in header]
+            seen: set[str] = set()
+            for name in header:
+                if name in seen and name in (*REQUIRED_COLUMNS, LABEL_COLUMN):
+                    raise TrajectoryFileError(path, f"duplicate column {name!r}", 1)
+                seen.add(name)
+            missing = [c for c in REQUIRED_COLUMNS if c not in seen]
+            if missing:
+                raise TrajectoryFileError(
+                    path, f"missing required column(s): {', '.join(missing)}", 1
+                )
+            idx = [header.index(c) for c in REQUIRED_COLUMNS]
+            label_idx = header.index(LABEL_COLUMN) if LABEL_COLUMN in seen else None
+            ncols = len(header)
+            for row in reader:
+                if not row:  # blank line
+                    continue
+                line = reader.line_num
+                if len(row) != ncols:
+                    raise TrajectoryFileError(
+                        path, f"row has {len(row)} fields but the header has {ncols}", line
+                    )
+                try:
+                    values.append([float(row[j]) for j in idx])
+                except ValueError:
+                    _bad_value(path, line, row, header, idx)
+                lines.append(line)
+                if label_idx is not None:
+                    cell = row[label_idx].strip()
+                    label = _LABELS.get(cell)
+                    if label is None and cell:
+                        raise TrajectoryFileError(path, _unknown_label(cell), line)
+                    labels.append(label)
+    except UnicodeDecodeError as exc:
+        raise TrajectoryFileError(path, f"not a UTF-8 text file ({exc.reason})") from None
+    except csv.Error as exc:
+        raise TrajectoryFileError(path, f"malformed CSV ({exc})", reader.line_num) from None
+    if not values:
+        raise TrajectoryFileError(path, "no data rows after the header")
+    data = np.array(values, dtype=float)
+    n = data.shape[0]
+    t = data[:, 0].copy()
+    _check_times(path, t, np.asarray(lines))
+    position = data[:, 1:].reshape(n, 2, 7)[:, :, :3].copy()
+    quaternion = data[:, 1:].reshape(n, 2, 7)[:, :, 3:].copy()
+    quaternion, valid = _normalise(position, quaternion)
+    return HandTrajectory(
+        t, position, quaternion, valid, tuple(labels) if label_idx is not None else None, path
+    )
+
+
+def _read_npz(path: Path) -> HandTrajectory:
+    if not zipfile.is_zipfile(path):
+        raise TrajectoryFileError(path, "not a readable .npz archive (not a zip file)")
+    try:
+        with np.load(path, allow_pickle=False) as npz:
+            arrays = {name: npz[name] for name in npz.files}
+    except (zipfile.BadZipFile, OSError, EOFError) as exc:
+        raise TrajectoryFileError(path, f"not a readable .npz archive ({exc})") from None
+    except ValueError:  # object arrays need pickle, which is refused
+        raise TrajectoryFileError(
+            path, "holds an object (pickled) array; arrays must be numeric or strings"
+        ) from None
+    missing = [name for name in NPZ_ARRAYS if name not in arrays]
+    if missing:
+        raise TrajectoryFileError(
+            path,
+            f"missing array(s): {', '.join(missing)} (an .npz needs {', '.join(NPZ_ARRAYS)})",
+        )
+    for name in NPZ_ARRAYS:
+        a = arrays[name]
+        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+            raise TrajectoryFileError(path, f"array {name!r} has non-numeric dtype {a.dtype}")
+    t = arrays[TIME_COLUMN]
+    if t.ndim != 1:
+        raise TrajectoryFileError(path, f"array 't' has shape {t.shape}, expected (N,)")
+    n = t.shape[0]
+    if n == 0:
+        raise TrajectoryFileError(path, "no samples (array 't' is empty)")
+    position = np.empty((n, 2, 3))
+    quaternion = np.empty((n, 2, 4))
+    for side in SIDES:
+        for kind, out, width in (("pos", position, 3), ("quat", quaternion, 4)):
+            name = f"{side.label}_{kind}"
+            a = arrays[name]
+            if a.ndim != 2 or a.shape[1] != width:
+                raise TrajectoryFileError(
+                    path, f"array {name!r} has shape {a.shape}, expected (N, {width})"
+                )
+            if a.shape[0] != n:
+                raise TrajectoryFileError(
+                    path, f"array {name!r} has {a.shape[0]} rows but 't' has {n}"
+                )
+            out[:, side] = a
+    labels: tuple[str | None, ...] | None = None
+    if LABEL_COLUMN in arrays:
+        a = arrays[LABEL_COLUMN]
+        if a.dtype.kind not in ("U", "S"):
+            raise TrajectoryFileError(path, f"array 'label' must hold strings, not {a.dtype}")
+        if a.shape != (n,):
+            raise TrajectoryFileError(path, f"array 'label' has shape {a.shape}, expected ({n},)")
+        decoded = a.astype(str).tolist()
+        out_labels: list[str | None] = []
+        for i, cell in enumerate(decoded):
+            cell = cell.strip()
+            label = _LABELS.get(cell)
+            if label is None and cell:
+                raise TrajectoryFileError(path, _unknown_label(cell), i + 1)
+            out_labels.append(label)
+        labels = tuple(out_labels)
+    t = np.array(t, dtype=float)
+    _check_times(path, t, np.arange(1, n + 1))
+    quaternion, valid = _normalise(position, quaternion)
+    return HandTrajectory(t, position, quaternion, valid, labels, path)

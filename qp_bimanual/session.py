@@ -1,0 +1,155 @@
+"""Run a hand source through the controller at a fixed tick, with optional viewer and
+recorder, and summarise the run."""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from qp_bimanual.command import TIMED_STAGES, Command
+from qp_bimanual.controller import LoopStats, SharedController
+from qp_bimanual.hands import SIDES, HandSource
+
+
+class CommandSink(Protocol):
+    """Anything that consumes commands (viewer, recorder, a real robot driver)."""
+
+    def write(self, command: Command) -> None: ...
+
+
+@dataclass
+class RunSummary:
+    """What a run did; ``to_json()`` is the ``--json`` output of ``replay``."""
+
+    robot: str
+    ticks: int
+    duration_s: float
+    invalid_samples: int
+    rejected_jumps: int
+    tracking_error_mm: dict[str, dict[str, float]]
+    tracking_error_deg: dict[str, dict[str, float]]
+    limit_violations: int
+    velocity_violations: int
+    qp_failures: int
+    soft_fallbacks: int
+    holds: int
+    tick_us: dict[str, float]
+    stage_us: dict[str, dict[str, float]]
+    self_collision: bool
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self), indent=2)
+
+    def human(self) -> str:
+        lines = [
+            f"robot {self.robot}: {self.ticks} ticks ({self.duration_s:.2f} s of input), "
+            f"self-collision {'on' if self.self_collision else 'off'}",
+            f"invalid samples {self.invalid_samples}, tracker jumps absorbed {self.rejected_jumps}",
+        ]
+        for side in SIDES:
+            mm, deg = self.tracking_error_mm[side.label], self.tracking_error_deg[side.label]
+            lines.append(
+                f"{side.label:>5} tracking error: median {mm['median']:.2f} mm / "
+                f"{deg['median']:.2f} deg, max {mm['max']:.2f} mm / {deg['max']:.2f} deg"
+            )
+        lines.append(
+            f"limit violations {self.limit_violations}, velocity violations "
+            f"{self.velocity_violations}, QP failures {self.qp_failures} "
+            f"(soft fallback {self.soft_fallbacks}, hold {self.holds})"
+        )
+        lines.append(
+            f"tick: median {self.tick_us['median']:.1f} us, p99 {self.tick_us['p99']:.1f} us"
+        )
+        return "\n".join(lines)
+
+
+def _median_max(values: list[float], scale: float) -> dict[str, float]:
+    if not values:
+        return {"median": math.nan, "max": math.nan}
+    arr = np.asarray(values) * scale
+    return {"median": float(np.median(arr)), "max": float(np.max(arr))}
+
+
+def _median_p99(values: list[float]) -> dict[str, float]:
+    if not values:
+        return {"median": math.nan, "p99": math.nan}
+    arr = np.asarray(values)
+    return {"median": float(np.median(arr)), "p99": float(np.percentile(arr, 99))}
+
+
+def run_session(
+    source: HandSource,
+    controller: SharedController,
+    *,
+    sinks: tuple[CommandSink, ...] = (),
+    realtime: bool = False,
+    duration: float | None = None,
+    progress: bool = False,
+) -> RunSummary:
+    """Tick the controller over ``source`` from its start to its end (or ``duration`` s).
+
+    Ticks are at t₀ + k·dt; each tick takes the newest sample of the source (zero-order
+    hold). ``realtime`` paces ticks to the wall clock (for a live viewer); otherwise the
+    loop runs as fast as it can. Tracking errors are taken over ticks where the arm is
+    engaged and its sample valid.
+    """
+    dt = controller.config.dt
+    t0 = source.start_time
+    t_end = source.end_time if duration is None else min(source.end_time, t0 + duration)
+    if not math.isfinite(t_end):
+        raise ValueError("run_session needs a finite duration for an endless source")
+    n_ticks = int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+    stats_before = LoopStats(**asdict(controller.stats))
+    pos_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
+    ori_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
+    stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
+    iterator = range(n_ticks)
+    if progress:
+        from tqdm import tqdm
+
+        iterator = tqdm(iterator, unit="tick", leave=False)
+    wall0 = time.perf_counter()
+    for k in iterator:
+        t = t0 + k * dt
+        if realtime:
+            delay = wall0 + (t - t0) - time.perf_counter()
+            if delay > 0:
+                time.sleep(delay)
+        frame = source.frame_at(t)
+        command = controller.step(frame, t)
+        d = command.diagnostics
+        for s in SIDES:
+            if command.engaged[s] and frame.valid[s]:
+                pos_err[s.label].append(float(d.position_error_m[s]))
+                ori_err[s.label].append(float(d.orientation_error_rad[s]))
+        for key, value in d.timing_us.items():
+            stage[key].append(value)
+        for sink in sinks:
+            sink.write(command)
+    after = controller.stats
+    return RunSummary(
+        robot=controller.robot.name,
+        ticks=n_ticks,
+        duration_s=(n_ticks - 1) * dt,
+        invalid_samples=after.invalid_samples - stats_before.invalid_samples,
+        rejected_jumps=after.rejected_jumps - stats_before.rejected_jumps,
+        tracking_error_mm={k: _median_max(v, 1e3) for k, v in pos_err.items()},
+        tracking_error_deg={k: _median_max(v, 180.0 / math.pi) for k, v in ori_err.items()},
+        limit_violations=after.limit_violations - stats_before.limit_violations,
+        velocity_violations=after.velocity_violations - stats_before.velocity_violations,
+        qp_failures=after.qp_failures - stats_before.qp_failures,
+        soft_fallbacks=after.soft_fallbacks - stats_before.soft_fallbacks,
+        holds=after.holds - stats_before.holds,
+        tick_us=_median_p99(stage["tick"]),
+        stage_us={k: _median_p99(v) for k, v in stage.items()},
+        self_collision=controller.self_collision is not None,
+    )
+
+
+def summary_dict(summary: RunSummary) -> dict[str, Any]:
+    return asdict(summary)

@@ -1,0 +1,161 @@
+"""meshcat live view of a run: the robot, the end-effector goals and the operator's
+(mapped) hands; optionally a self-contained HTML replay (meshcat animation).
+
+meshcat starts its own server (zmq + web, on localhost) and needs no display: the URL it
+prints can be opened from any browser that can reach the machine.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from qp_bimanual.command import Command
+from qp_bimanual.deps import require
+from qp_bimanual.hands import SIDES
+from qp_bimanual.robot.loader import LoadedRobot
+
+GOAL_TRIAD_LENGTH = 0.08  # [m]
+HAND_BOX_SIZE = (0.09, 0.03, 0.09)  # [m] a flat hand-sized box (x, y, z)
+HAND_COLOR = {"left": 0x3B7DD8, "right": 0xD83B3B}
+
+
+def _triad(meshcat_geometry, length: float):
+    """Three coloured axes (x red, y green, z blue) as one line-segments object."""
+    points = np.array(
+        [[0, 0, 0], [length, 0, 0], [0, 0, 0], [0, length, 0], [0, 0, 0], [0, 0, length]],
+        dtype=np.float32,
+    ).T
+    colors = np.array(
+        [[1, 0, 0], [1, 0.6, 0], [0, 1, 0], [0.6, 1, 0], [0, 0, 1], [0, 0.6, 1]], dtype=np.float32
+    ).T
+    return meshcat_geometry.LineSegments(
+        meshcat_geometry.PointsGeometry(position=points, color=colors),
+        meshcat_geometry.LineBasicMaterial(vertexColors=True, linewidth=3),
+    )
+
+
+class MeshcatViewer:
+    """Shows commands in meshcat; use as a command sink (``write``) of a session.
+
+    Args:
+        robot: the loaded robot (its visual model is drawn).
+        live_rate_hz: at most this many live updates per second of *scenario* time
+            (meshcat messages cost milliseconds with mesh robots).
+        record_path: if given, ``close()`` writes a self-contained HTML replay there,
+            sampled at ``record_fps`` frames per second of scenario time.
+        zmq_url: connect to an already running meshcat server instead of starting one.
+    """
+
+    def __init__(
+        self,
+        robot: LoadedRobot,
+        *,
+        live_rate_hz: float = 30.0,
+        record_path: str | Path | None = None,
+        record_fps: float = 25.0,
+        zmq_url: str | None = None,
+    ) -> None:
+        meshcat = require("meshcat", "the meshcat viewer")
+        require("pinocchio", "the meshcat viewer")
+        from meshcat import geometry as g
+        from meshcat import transformations
+        from pinocchio.visualize import MeshcatVisualizer
+
+        self._g, self._tf = g, transformations
+        self.robot = robot
+        self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
+        self.vis.delete()
+        w = robot.wrapper
+        self.viz = MeshcatVisualizer(w.model, w.collision_model, w.visual_model)
+        self.viz.initViewer(viewer=self.vis)
+        self.viz.loadViewerModel("robot")
+        self._q_full = np.array(w.state.q)
+        for side in SIDES:
+            self.vis["goals"][side.label].set_object(_triad(g, GOAL_TRIAD_LENGTH))
+            self.vis["hands"][side.label].set_object(
+                g.Box(HAND_BOX_SIZE),
+                g.MeshLambertMaterial(color=HAND_COLOR[side.label], opacity=0.45, transparent=True),
+            )
+        self._live_period = 1.0 / live_rate_hz
+        self._last_live = -math.inf
+        self.record_path = Path(record_path) if record_path else None
+        self._record_period = 1.0 / record_fps
+        self._record_fps = record_fps
+        self._last_frame_t = -math.inf
+        self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.display_q(robot.get_q())
+
+    @property
+    def url(self) -> str:
+        return self.vis.url()
+
+    def _full_q(self, q: np.ndarray) -> np.ndarray:
+        self._q_full[self.robot.q_index] = q
+        return self._q_full
+
+    def display_q(self, q: np.ndarray) -> None:
+        """Draw the robot at controlled-joint positions ``q`` (rad)."""
+        self.viz.display(self._full_q(q))
+
+    def _show_poses(self, target, T_goal: np.ndarray, T_hand: np.ndarray | None) -> None:
+        for side in SIDES:
+            target["goals"][side.label].set_transform(T_goal[side])
+            hand = target["hands"][side.label]
+            if T_hand is not None and np.all(np.isfinite(T_hand[side])):
+                hand.set_transform(T_hand[side])
+                hand.set_property("visible", True)
+            else:
+                hand.set_property("visible", False)
+
+    def write(self, command: Command) -> None:
+        """Live update (rate-limited) and, when recording, keep an animation frame."""
+        if command.t - self._last_live >= self._live_period - 1e-9:
+            self._last_live = command.t
+            self.display_q(command.q)
+            self._show_poses(self.vis, command.T_world_goal, command.T_world_hand)
+        if (
+            self.record_path is not None
+            and command.t - self._last_frame_t >= self._record_period - 1e-9
+        ):
+            self._last_frame_t = command.t
+            hand = (
+                command.T_world_hand
+                if command.T_world_hand is not None
+                else np.full((2, 4, 4), np.nan)
+            )
+            self._frames.append((command.q.copy(), command.T_world_goal.copy(), hand.copy()))
+
+    def save_html(self, path: str | Path) -> Path:
+        """Write the recorded frames as a self-contained HTML meshcat animation."""
+        from meshcat.animation import Animation
+
+        anim = Animation(default_framerate=self._record_fps)
+        live_viewer = self.viz.viewer
+        try:
+            for i, (q, T_goal, T_hand) in enumerate(self._frames):
+                with anim.at_frame(self.vis, i) as frame:
+                    # Reuse pinocchio's placement code, pointed at the animation frame.
+                    self.viz.viewer = frame
+                    self.viz.display(self._full_q(q))
+                    for side in SIDES:
+                        frame["goals"][side.label].set_transform(T_goal[side])
+                        if np.all(np.isfinite(T_hand[side])):
+                            frame["hands"][side.label].set_transform(T_hand[side])
+        finally:
+            self.viz.viewer = live_viewer
+        self.vis.set_animation(anim, play=True, repetitions=1)
+        time.sleep(0.2)  # let the server apply the animation before snapshotting
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(self.vis.static_html())
+        return path
+
+    def close(self) -> Path | None:
+        """Write the HTML replay if one was requested; returns its path."""
+        if self.record_path is not None and self._frames:
+            return self.save_html(self.record_path)
+        return None

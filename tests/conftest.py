@@ -1,0 +1,32 @@
+"""Shared fixtures. Everything is headless and seeded."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qp_bimanual.controller import ControllerConfig, SharedController
+from qp_bimanual.geometry import matrix_to_quat
+from qp_bimanual.hands import SIDES, HandFrame
+from qp_bimanual.robot import DEFAULT_ROBOT, LoadedRobot, load_robot
+
+
+@pytest.fixture(scope="module")
+def default_robot() -> LoadedRobot:
+    return load_robot(DEFAULT_ROBOT)
+
+
+@pytest.fixture()
+def controller(default_robot: LoadedRobot) -> SharedController:
+    return SharedController(default_robot, ControllerConfig())
+
+
+def hand_frame(t: float, position: np.ndarray, R: np.ndarray | None = None) -> HandFrame:
+    """A frame with hand positions (2, 3) and rotations (2, 3, 3) (identity default)."""
+    if R is None:
+        R = np.tile(np.eye(3), (2, 1, 1))
+    quat = np.stack([matrix_to_quat(R[s]) for s in SIDES])
+    return HandFrame.from_poses(t, position, quat)
+
+
+REST_HANDS = np.array([[0.35, 0.2, 1.0], [0.35, -0.2, 1.0]])  # [m] operator frame

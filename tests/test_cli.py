@@ -1,0 +1,81 @@
+"""The command line end to end: demo, replay (JSON summary), bad files, reproducibility."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qp_bimanual.cli import main
+from qp_bimanual.input import REQUIRED_COLUMNS, ScriptedBimanualSource, write_trajectory
+from qp_bimanual.recorder import read_recording
+
+SUMMARY_KEYS = {
+    "ticks", "invalid_samples", "tracking_error_mm", "tracking_error_deg", "limit_violations",
+    "velocity_violations", "qp_failures", "tick_us",
+}  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def demo_file(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("traj") / "demo.csv"
+    write_trajectory(
+        path, ScriptedBimanualSource(duration=4.0, seed=3).to_trajectory(rate_hz=100.0)
+    )
+    return path
+
+
+def test_demo_headless_runs_to_completion() -> None:
+    """`qp-bimanual demo --headless` runs the scripted motion and exits 0 (real process)."""
+    out = subprocess.run(
+        [sys.executable, "-m", "qp_bimanual", "demo", "--headless", "--duration", "3"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "301 ticks" in out.stdout
+    assert "limit violations 0, velocity violations 0" in out.stdout
+
+
+def test_replay_json_summary(demo_file: Path, capsys) -> None:
+    """`replay --json -` prints the documented summary; limits hold and tracking is tight."""
+    assert main(["replay", str(demo_file), "--headless", "--json", "-"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary) >= SUMMARY_KEYS
+    assert summary["ticks"] == 401
+    assert summary["limit_violations"] == 0 and summary["velocity_violations"] == 0
+    for side in ("left", "right"):
+        assert set(summary["tracking_error_mm"][side]) == {"median", "max"}
+        assert summary["tracking_error_mm"][side]["median"] < 2.0
+    assert set(summary["tick_us"]) == {"median", "p99"}
+
+
+def test_replay_of_a_malformed_file_exits_nonzero_naming_file_and_row(
+    tmp_path: Path, capsys
+) -> None:
+    """A bad row makes `replay` exit non-zero with the file, the row and the problem."""
+    bad = tmp_path / "bad.csv"
+    header = ",".join(REQUIRED_COLUMNS)
+    bad.write_text(
+        f"{header}\n0.0,0,0,0,0,0,0,1,0,0,0,0,0,0,1\n0.01,0,zero,0,0,0,0,1,0,0,0,0,0,0,1\n"
+    )
+    assert main(["replay", str(bad), "--headless"]) == 2
+    err = capsys.readouterr().err
+    assert "bad.csv" in err and "row 3" in err and "zero" in err
+
+
+def test_replaying_a_recording_reproduces_the_joint_trajectory(
+    demo_file: Path, tmp_path: Path
+) -> None:
+    """Replaying a run's own recording gives the same joint trajectory, bit for bit."""
+    first, second = tmp_path / "first.csv", tmp_path / "second.csv"
+    assert main(["replay", str(demo_file), "--headless", "--log", str(first)]) == 0
+    assert main(["replay", str(first), "--headless", "--log", str(second)]) == 0
+    a, b = read_recording(first), read_recording(second)
+    assert len(a) == len(b) == 401
+    assert np.array_equal(a.t, b.t)
+    assert np.array_equal(a.q, b.q)
+    assert np.all(a.limit_violations == 0)

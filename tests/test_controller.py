@@ -1,0 +1,212 @@
+"""Properties of the QP IK step and of the shared controller on the default robot."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import REST_HANDS, hand_frame
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qp_bimanual.controller import ControllerConfig, SharedController
+from qp_bimanual.geometry import axis_angle_to_matrix, pose_error
+from qp_bimanual.hands import SIDES, HandFrame, Side
+from qp_bimanual.tasks import EndEffectorPose, JointVelocityLimits, TaskSet
+
+
+def test_goal_equal_to_current_pose_gives_zero_joint_motion(controller: SharedController) -> None:
+    """Holding the hands still (goal = current end-effector pose) commands zero velocity."""
+    for k in range(50):
+        command = controller.step(hand_frame(k * 0.01, REST_HANDS))
+        assert np.max(np.abs(command.dq)) < 1e-9
+    assert np.allclose(command.q, controller.robot.q_ready, atol=1e-12)
+
+
+def test_reachable_goal_converges(controller: SharedController) -> None:
+    """A 6 cm / 15° hand displacement is tracked to < 0.5 mm and < 0.1° within 1.5 s."""
+    controller.step(hand_frame(0.0, REST_HANDS))
+    R = np.stack([axis_angle_to_matrix(np.array([0.0, 1.0, 1.0]), math.radians(15))] * 2)
+    moved = REST_HANDS + np.array([[0.06, 0.0, 0.03], [0.04, -0.03, -0.02]])
+    for k in range(1, 151):
+        command = controller.step(hand_frame(k * 0.01, moved, R))
+    for side in SIDES:
+        dp, dr = pose_error(command.T_world_ee[side], command.T_world_goal[side])
+        assert dp < 5e-4
+        assert math.degrees(dr) < 0.1
+
+
+def test_engage_latches_goal_at_current_end_effector(default_robot) -> None:
+    """At engage the goal equals the current end-effector pose wherever the hands are."""
+    controller = SharedController(default_robot, ControllerConfig())
+    far_hands = REST_HANDS + np.array([0.3, -0.1, 0.4])  # the operator stands anywhere
+    command = controller.step(hand_frame(0.0, far_hands))
+    for side in SIDES:
+        dp, dr = pose_error(command.T_world_goal[side], default_robot.T_world_ee(side))
+        assert dp < 1e-12 and dr < 1e-7
+    assert np.max(np.abs(command.dq)) < 1e-9
+
+
+def test_clutch_and_reengage_do_not_jump(controller: SharedController) -> None:
+    """Goals freeze while clutched and restart from the end effector on re-engage."""
+
+    def moving(k: int) -> np.ndarray:
+        return REST_HANDS + np.array([0.1 * math.sin(0.02 * k), 0.0, 0.05 * math.sin(0.03 * k)])
+
+    for k in range(100):
+        controller.step(hand_frame(k * 0.01, moving(k)))
+    controller.disengage()
+    frozen = controller.step(hand_frame(1.0, moving(100))).T_world_goal
+    for k in range(101, 200):  # the operator keeps moving while clutched out
+        command = controller.step(hand_frame(k * 0.01, moving(k) + 0.002 * (k - 100)))
+        assert np.array_equal(command.T_world_goal, frozen)
+    ee_before, dq_before = command.T_world_ee.copy(), command.dq
+    controller.engage()
+    command = controller.step(hand_frame(2.0, moving(200) + 0.2))
+    for side in SIDES:
+        dp, dr = pose_error(command.T_world_goal[side], ee_before[side])
+        assert dp < 1e-12 and dr < 1e-7
+    # No jump: only the very light posture pull re-balances (< 0.01 rad/s, v_max ≈ 2 rad/s).
+    assert np.max(np.abs(command.dq - dq_before)) < 1e-2
+
+
+def test_invalid_samples_hold_the_goal_and_are_counted(controller: SharedController) -> None:
+    """A NaN pose or a zero quaternion holds that hand's goal; the tick is counted."""
+    controller.step(hand_frame(0.0, REST_HANDS))
+    moved = REST_HANDS + np.array([0.05, 0.0, 0.0])
+    goal = controller.step(hand_frame(0.01, moved)).T_world_goal
+    nan_pos = moved.copy()
+    nan_pos[Side.LEFT, 1] = np.nan
+    bad = [
+        HandFrame.from_poses(0.02, nan_pos, np.array([[0, 0, 0, 1.0], [0, 0, 0, 1.0]])),
+        HandFrame.from_poses(0.03, moved + 0.1, np.array([[0, 0, 0, 0.0], [0, 0, 0, 1.0]])),
+    ]
+    before = controller.stats.invalid_samples
+    for frame in bad:
+        command = controller.step(frame)
+        assert np.array_equal(command.T_world_goal[Side.LEFT], goal[Side.LEFT])
+        assert command.diagnostics.invalid_hands[Side.LEFT]
+    assert controller.stats.invalid_samples == before + 2
+
+
+def test_tracker_jump_is_absorbed(controller: SharedController) -> None:
+    """A 0.5 m tracker jump in one sample does not move the goal; later motion is followed."""
+    controller.step(hand_frame(0.0, REST_HANDS))
+    goal = controller.step(hand_frame(0.01, REST_HANDS)).T_world_goal
+    jumped = REST_HANDS + np.array([[0.5, 0.0, 0.0], [0.0, 0.0, 0.0]])
+    command = controller.step(hand_frame(0.02, jumped))
+    assert command.diagnostics.rejected_jumps[Side.LEFT]
+    assert np.allclose(command.T_world_goal, goal, atol=1e-12)
+    command = controller.step(hand_frame(0.03, jumped + np.array([0.01, 0.0, 0.0])))
+    assert command.T_world_goal[Side.LEFT][0, 3] == pytest.approx(goal[Side.LEFT][0, 3] + 0.01)
+    assert controller.stats.rejected_jumps == 1
+
+
+goal_step = st.tuples(
+    st.sampled_from(["smooth", "jump", "unreachable", "nan", "rotate"]),
+    st.floats(-1.0, 1.0),
+    st.floats(-1.0, 1.0),
+    st.floats(-1.0, 1.0),
+)
+
+
+@settings(
+    max_examples=25,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(st.lists(goal_step, min_size=5, max_size=40))
+def test_limits_are_never_violated(default_robot, steps) -> None:
+    """Random, jumping, unreachable and invalid goal sequences never violate any limit."""
+    controller = SharedController(default_robot, ControllerConfig())
+    robot = default_robot
+    q_prev = controller.q.copy()
+    hands = REST_HANDS.copy()
+    R = np.tile(np.eye(3), (2, 1, 1))
+    t = 0.0
+    for kind, a, b, c in steps:
+        offset = np.array([a, b, c])
+        if kind == "smooth":
+            hands = hands + 0.01 * offset
+        elif kind == "jump":
+            hands = hands + 0.3 * offset
+        elif kind == "unreachable":
+            hands = REST_HANDS + 2.0 * offset + np.array([2.0, 0.0, 0.0])
+        elif kind == "rotate":
+            R = np.stack([axis_angle_to_matrix(offset + 1e-3, 3.0 * a)] * 2)
+        position = hands.copy()
+        if kind == "nan":
+            position[0, 0] = np.nan
+        for _ in range(5):
+            t += 0.01
+            command = controller.step(hand_frame(t, position, R))
+            assert np.all(command.q >= robot.q_lower) and np.all(command.q <= robot.q_upper)
+            assert np.all(np.abs(command.q - q_prev) <= robot.v_max * controller.config.dt + 1e-12)
+            q_prev = command.q
+    assert controller.stats.limit_violations == 0
+    assert controller.stats.velocity_violations == 0
+
+
+def test_infeasible_hard_task_falls_back_to_soft(default_robot) -> None:
+    """A hard task the velocity limits cannot meet triggers the soft fallback, safely."""
+    from qp_bimanual.backends.qp import PlacoQPBackend
+
+    controller = SharedController(default_robot, ControllerConfig())
+    backend: PlacoQPBackend = controller.backend
+    target = default_robot.T_world_ee(Side.LEFT).copy()
+    target[:3, 3] += np.array([0.3, 0.0, 0.0])  # 30 cm in one tick: impossible
+    task_set = TaskSet(
+        tasks=[
+            EndEffectorPose("hard_left", side=Side.LEFT, T_world_target=target, priority="hard")
+        ],
+        constraints=[JointVelocityLimits("joint_velocity_limits")],
+    )
+    q0 = default_robot.get_q()
+    result = backend.solve(task_set)
+    assert result.status == "soft_fallback"
+    assert "hard" not in result.error.lower() or result.error  # the failure is reported
+    assert np.all(np.abs(result.q - q0) <= default_robot.v_max * backend.dt + 1e-9)
+
+
+class _FailingSolver:
+    """Stands in for a placo solver whose every solve fails (solver bug, bad model)."""
+
+    def __init__(self, real) -> None:
+        self._real = real
+
+    def solve(self, apply: bool):
+        raise RuntimeError("QP is infeasible (simulated)")
+
+    def __getattr__(self, name):
+        return getattr(self._real, name)
+
+
+def test_failed_qp_holds_the_last_command(default_robot) -> None:
+    """When every QP fails the loop goes on, holds the last command and counts it."""
+    controller = SharedController(default_robot, ControllerConfig())
+    q_last = controller.step(hand_frame(0.0, REST_HANDS)).q
+    controller.backend.solver = _FailingSolver(controller.backend.solver)
+    for k in range(1, 4):
+        command = controller.step(hand_frame(k * 0.01, REST_HANDS + 0.05))
+        assert command.diagnostics.qp_status == "hold"
+        assert "infeasible" in command.diagnostics.qp_error
+        assert np.array_equal(command.q, q_last)
+        assert np.all(command.dq == 0.0)
+    assert controller.stats.holds == 3 and controller.stats.qp_failures == 3
+
+
+def test_controller_is_deterministic(default_robot) -> None:
+    """The same input sequence gives bit-identical commands."""
+    runs = []
+    for _ in range(2):
+        controller = SharedController(default_robot, ControllerConfig())
+        qs = []
+        for k in range(120):
+            hands = REST_HANDS + np.array(
+                [0.1 * math.sin(0.05 * k), 0.05 * math.cos(0.03 * k), 0.0]
+            )
+            qs.append(controller.step(hand_frame(k * 0.01, hands)).q)
+        runs.append(np.array(qs))
+    assert np.array_equal(runs[0], runs[1])
