@@ -7,7 +7,7 @@ import json
 import math
 import time
 from dataclasses import asdict, dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 import numpy as np
 
@@ -149,7 +149,3 @@ def run_session(
         stage_us={k: _median_p99(v) for k, v in stage.items()},
         self_collision=controller.self_collision is not None,
     )
-
-
-def summary_dict(summary: RunSummary) -> dict[str, Any]:
-    return asdict(summary)

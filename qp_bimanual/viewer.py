@@ -21,6 +21,9 @@ from qp_bimanual.robot.loader import LoadedRobot
 GOAL_TRIAD_LENGTH = 0.08  # [m]
 HAND_BOX_SIZE = (0.09, 0.03, 0.09)  # [m] a flat hand-sized box (x, y, z)
 HAND_COLOR = {"left": 0x3B7DD8, "right": 0xD83B3B}
+# Camera eye in the robot world (m): front right, above the shoulders; meshcat's orbit
+# controls keep looking at the world origin (the robot's feet).
+CAMERA_EYE = (2.2, -1.3, 1.9)
 
 
 def _triad(meshcat_geometry, length: float):
@@ -62,10 +65,8 @@ class MeshcatViewer:
         meshcat = require("meshcat", "the meshcat viewer")
         require("pinocchio", "the meshcat viewer")
         from meshcat import geometry as g
-        from meshcat import transformations
         from pinocchio.visualize import MeshcatVisualizer
 
-        self._g, self._tf = g, transformations
         self.robot = robot
         self.vis = meshcat.Visualizer(zmq_url=zmq_url) if zmq_url else meshcat.Visualizer()
         self.vis.delete()
@@ -80,6 +81,7 @@ class MeshcatViewer:
                 g.Box(HAND_BOX_SIZE),
                 g.MeshLambertMaterial(color=HAND_COLOR[side.label], opacity=0.45, transparent=True),
             )
+        self._set_camera()
         self._live_period = 1.0 / live_rate_hz
         self._last_live = -math.inf
         self.record_path = Path(record_path) if record_path else None
@@ -88,6 +90,11 @@ class MeshcatViewer:
         self._last_frame_t = -math.inf
         self._frames: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.display_q(robot.get_q())
+
+    def _set_camera(self) -> None:
+        """Look at the robot from the front right (meshcat's camera frame is y-up)."""
+        x, y, z = CAMERA_EYE
+        self.vis["/Cameras/default/rotated/<object>"].set_property("position", [x, z, -y])
 
     @property
     def url(self) -> str:

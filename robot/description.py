@@ -20,7 +20,9 @@ Fields (units in brackets):
 * ``self_collision``: ``enabled`` (default for this robot), ``margin`` [m] (the
   distance kept between bodies), ``trigger`` [m] (distance below which a pair becomes a
   constraint), ``cylinders_as_capsules`` (URDF has no capsule; cylinders are turned into
-  capsules of the same radius and length, which are cheaper and rounder), and ``pairs``
+  capsules of the same radius and length, which are cheaper and rounder),
+  ``meshes_as_convex_hulls`` (collision meshes are replaced by their convex hulls:
+  distance queries drop from milliseconds to microseconds, conservatively), and ``pairs``
   (link-name pairs to check: adjacent links excluded, no pair in contact at the ready
   posture).
 * ``tracking_to_world.rpy``: the fixed rotation R from the operator tracking frame
@@ -60,6 +62,7 @@ class SelfCollisionConfig:
     margin: float = 0.01  # [m]
     trigger: float = 0.05  # [m]
     cylinders_as_capsules: bool = True
+    meshes_as_convex_hulls: bool = True
     pairs: tuple[tuple[str, str], ...] = ()
 
     def __post_init__(self) -> None:
@@ -191,7 +194,9 @@ def parse_description(data: dict[str, Any], record_path: Path) -> RobotDescripti
     ee = _require(data, "end_effectors", where)
     groups = _require(data, "joint_groups", where)
     sc = dict(data.get("self_collision", {}))
-    sc_known = {"enabled", "margin", "trigger", "cylinders_as_capsules", "pairs"}
+    sc_known = {
+        "enabled", "margin", "trigger", "cylinders_as_capsules", "meshes_as_convex_hulls", "pairs",
+    }  # fmt: skip
     if set(sc) - sc_known:
         raise RobotDescriptionError(
             f"{where}: unknown self_collision fields {sorted(set(sc) - sc_known)}"

@@ -12,11 +12,14 @@ Loading does three things beyond parsing the URDF:
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import os
+import sys
 import tempfile
 import xml.etree.ElementTree as ET
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,7 +28,7 @@ import numpy as np
 from qp_bimanual.errors import RobotDescriptionError
 from qp_bimanual.geometry import axis_angle_to_matrix, matrix_to_rpy, rpy_to_matrix
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.robot.description import RobotDescription, load_description
+from qp_bimanual.robot.description import RobotDescription, SelfCollisionConfig, load_description
 
 ACTUATED_TYPES = ("revolute", "continuous", "prismatic")
 # Floating-base joint that placo always adds: 7 entries in q, 6 in v.
@@ -171,6 +174,46 @@ class LoadedRobot:
         return out
 
 
+@contextlib.contextmanager
+def _native_output_captured() -> Iterator[list[str]]:
+    """Capture what C++ code prints on file descriptors 1 and 2 (Python's own streams are
+    flushed first). Yields a list that holds the captured text once the block exits."""
+    captured: list[str] = []
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = [os.dup(1), os.dup(2)]
+    with tempfile.TemporaryFile(mode="w+b") as sink:
+        try:
+            os.dup2(sink.fileno(), 1)
+            os.dup2(sink.fileno(), 2)
+            yield captured
+        finally:
+            os.dup2(saved[0], 1)
+            os.dup2(saved[1], 2)
+            for fd in saved:
+                os.close(fd)
+            sink.seek(0)
+            captured.append(sink.read().decode(errors="replace"))
+
+
+def _simplify_collision_geometry(wrapper: object, config: SelfCollisionConfig) -> None:
+    """Cylinders → capsules and meshes → convex hulls, as the record asks (in place).
+
+    Both are conservative (a capsule contains its cylinder, a hull its mesh) and turn
+    distance queries into cheap analytic or GJK calls: TALOS' 37 pairs go from ~14 ms on
+    raw meshes to ~75 µs on hulls (measured on this project's 2-core machine).
+    """
+    import coal
+
+    for obj in wrapper.collision_model.geometryObjects:
+        geometry = obj.geometry
+        if config.cylinders_as_capsules and isinstance(geometry, coal.Cylinder):
+            obj.geometry = coal.Capsule(geometry.radius, 2.0 * geometry.halfLength)
+        elif config.meshes_as_convex_hulls and isinstance(geometry, coal.BVHModelBase):
+            geometry.buildConvexHull(True, "Qt")
+            obj.geometry = geometry.convex
+
+
 def _check_frames(description: RobotDescription, frame_names: list[str]) -> None:
     for side in SIDES:
         frame = description.end_effector_frames[side]
@@ -246,15 +289,22 @@ def load_robot(name_or_description: str | Path | RobotDescription) -> LoadedRobo
                 f"controlled joints: {list(controlled)}"
             )
     urdf_text = lock_joints(raw, description.locked_joints, description.urdf_path.name)
-    wrapper = placo.RobotWrapper(str(description.urdf_path), 0, urdf_text)
+    # placo checks *all* geometry pairs at load and prints each contact (adjacent links
+    # of mesh robots always touch); the record's pair list replaces them below.
+    failure: Exception | None = None
+    with _native_output_captured() as native_output:
+        try:
+            wrapper = placo.RobotWrapper(str(description.urdf_path), 0, urdf_text)
+        except Exception as exc:  # placo raises RuntimeError on bad URDFs
+            failure = exc
+    if failure is not None:
+        raise RobotDescriptionError(
+            f"{description.name}: placo could not load {description.urdf_path}: {failure}\n"
+            f"{native_output[0][-2000:]}"
+        ) from failure
     _check_frames(description, list(wrapper.frame_names()))
 
-    if description.self_collision.cylinders_as_capsules:
-        import coal
-
-        for obj in wrapper.collision_model.geometryObjects:
-            if isinstance(obj.geometry, coal.Cylinder):
-                obj.geometry = coal.Capsule(obj.geometry.radius, 2.0 * obj.geometry.halfLength)
+    _simplify_collision_geometry(wrapper, description.self_collision)
 
     model = wrapper.model
     q_index = np.array([model.idx_qs[model.getJointId(j)] for j in controlled])
