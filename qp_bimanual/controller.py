@@ -193,13 +193,14 @@ class SharedController:
         position_error, orientation_error = _pose_errors(T_ee, retarget.T_world_goal)
         stats = self.stats
         stats.ticks += 1
-        stats.invalid_samples += int(not frame.all_valid)
+        stats.invalid_samples += not frame.all_valid
         stats.qp_failures += int(result.status != "ok")
         stats.soft_fallbacks += int(result.status == "soft_fallback")
         stats.holds += int(result.status == "hold")
         stats.limit_violations += limit_violations
         stats.velocity_violations += velocity_violations
-        stats.rejected_jumps += int(retarget.rejected_jump.sum())
+        if retarget.rejected_jump.any():
+            stats.rejected_jumps += int(retarget.rejected_jump.sum())
         t_end = clock()
         timing = {
             "retarget": (t_retarget - t_start) * 1e6,

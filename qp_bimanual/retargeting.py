@@ -97,11 +97,13 @@ class MimicryRetargeter:
         self.R = np.asarray(R_world_tracking, dtype=float)
         self.scale = float(motion_scale)
         self.config = config
-        self.engaged = np.zeros(2, dtype=bool)
-        self._engage_requested = np.zeros(2, dtype=bool)
+        # Per-side flags as Python lists: indexed several times per tick, and list
+        # indexing is ~10x cheaper than NumPy scalar indexing.
+        self._engaged = [False, False]
+        self._engage_requested = [False, False]
+        self._ever_latched = [False, False]
         self._A = np.tile(np.eye(4), (2, 1, 1))
         self._B = np.tile(np.eye(4), (2, 1, 1))
-        self._ever_latched = np.zeros(2, dtype=bool)
         # Last accepted sample per side, as Python floats (cheap scalar maths per tick).
         self._last: list[tuple[float, list[float], list[float]] | None] = [None, None]
         self.T_world_goal = np.tile(np.eye(4), (2, 1, 1))
@@ -109,21 +111,26 @@ class MimicryRetargeter:
     def reset_goals(self, T_world_ee: np.ndarray) -> None:
         """Put every goal at the current end-effector pose and disengage."""
         self.T_world_goal = np.array(T_world_ee, dtype=float)
-        self.engaged[:] = False
-        self._engage_requested[:] = False
-        self._ever_latched[:] = False
+        self._engaged = [False, False]
+        self._engage_requested = [False, False]
+        self._ever_latched = [False, False]
         self._last = [None, None]
+
+    @property
+    def engaged(self) -> np.ndarray:
+        """(2,) which arms currently follow their hand."""
+        return np.array(self._engaged)
 
     def engage(self, sides: tuple[Side, ...] = SIDES) -> None:
         """Engage at the next valid sample of each side (no-op for engaged sides)."""
         for side in sides:
-            if not self.engaged[side]:
+            if not self._engaged[side]:
                 self._engage_requested[side] = True
 
     def disengage(self, sides: tuple[Side, ...] = SIDES) -> None:
         """Clutch out: the goals of ``sides`` freeze where they are."""
         for side in sides:
-            self.engaged[side] = False
+            self._engaged[side] = False
             self._engage_requested[side] = False
 
     def _latch(self, side: Side, T_hand_scaled: np.ndarray, T_ee0: np.ndarray) -> None:
@@ -156,30 +163,36 @@ class MimicryRetargeter:
             frame: the hand sample (invalid hands hold their goal).
             T_world_ee: (2, 4, 4) current end-effector poses (used when latching).
         """
-        rejected = np.zeros(2, dtype=bool)
-        latched = np.zeros(2, dtype=bool)
+        rejected = [False, False]
+        latched = [False, False]
         T_world_hand = np.full((2, 4, 4), np.nan)
+        valid = frame.valid.tolist()
+        positions = frame.position.tolist()
+        quaternions = frame.quaternion.tolist()
         for side in SIDES:
-            if not frame.valid[side]:
+            if not valid[side]:
                 continue
-            p = frame.position[side].tolist()
-            q = frame.quaternion[side].tolist()
+            p, q = positions[side], quaternions[side]
             T_hand_scaled = pose_from_floats(p, q, self.scale)
             if self._engage_requested[side]:
                 self._latch(side, T_hand_scaled, T_world_ee[side])
                 self._engage_requested[side] = False
-                self.engaged[side] = True
+                self._engaged[side] = True
                 latched[side] = True
-            elif self.engaged[side] and self._is_jump(side, frame.t, p, q):
+            elif self._engaged[side] and self._is_jump(side, frame.t, p, q):
                 # Re-latch at the current goal: the goal continues, the jump is absorbed.
                 self._latch(side, T_hand_scaled, self.T_world_goal[side].copy())
                 rejected[side] = True
                 latched[side] = True
             if self._ever_latched[side]:
                 T_world_hand[side] = self._A[side] @ T_hand_scaled @ self._B[side]
-                if self.engaged[side]:
+                if self._engaged[side]:
                     self.T_world_goal[side] = T_world_hand[side]
             self._last[side] = (frame.t, p, q)
         return RetargetOutput(
-            self.T_world_goal.copy(), T_world_hand, self.engaged.copy(), rejected, latched
+            self.T_world_goal.copy(),
+            T_world_hand,
+            np.array(self._engaged),
+            np.array(rejected),
+            np.array(latched),
         )
