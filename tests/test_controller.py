@@ -210,3 +210,32 @@ def test_controller_is_deterministic(default_robot) -> None:
             qs.append(controller.step(hand_frame(k * 0.01, hands)).q)
         runs.append(np.array(qs))
     assert np.array_equal(runs[0], runs[1])
+
+
+def test_tasks_are_compiled_once_and_updated_in_place(default_robot) -> None:
+    """Ticking never adds placo tasks: the same task objects are updated every tick."""
+    controller = SharedController(default_robot, ControllerConfig())
+    controller.step(hand_frame(0.0, REST_HANDS))
+    solver = controller.backend.solver
+    handles = {name: c.handle for name, c in controller.backend._compiled.items()}
+    count = solver.tasks_count()
+    for k in range(1, 100):
+        hands = REST_HANDS + np.array([0.002 * k, 0.0, 0.001 * k])
+        controller.step(hand_frame(k * 0.01, hands))
+    assert solver.tasks_count() == count
+    assert {n: c.handle for n, c in controller.backend._compiled.items()} == handles
+
+
+def test_a_task_absent_from_the_task_set_is_switched_off(default_robot) -> None:
+    """Dropping a task from the set disables it (weight 0); bringing it back re-enables it."""
+    controller = SharedController(default_robot, ControllerConfig())
+    backend = controller.backend
+    full = controller.policy.task_set(controller.T_world_ee)
+    backend.solve(full)
+    right = controller.policy.pose_tasks[Side.RIGHT]
+    partial = TaskSet(tasks=[t for t in full.tasks if t is not right], constraints=full.constraints)
+    backend.solve(partial)
+    compiled = backend._compiled[right.name]
+    assert not compiled.active and compiled.weights == (0.0, 0.0)
+    backend.solve(full)
+    assert compiled.active and compiled.weights == (right.position_weight, right.orientation_weight)

@@ -183,32 +183,26 @@ class PlacoQPBackend:
             for compiled, spec in self._bound:
                 compiled.update(spec)
             return
-        present = set()
-        bound: list[tuple[_Compiled, Task | Constraint]] = []
-        for spec in task_set.tasks:
-            present.add(spec.name)
-            compiled = self._compiled.get(spec.name)
-            if compiled is None:
-                compiled = self._compiled[spec.name] = self._compile(spec)
-            compiled.active = True
-            compiled.update(spec)
-            bound.append((compiled, spec))
         kinds = {type(c) for c in task_set.constraints}
         limits = (JointPositionLimits in kinds, JointVelocityLimits in kinds)
-        if limits != self._limits_enabled:
+        if limits != self._limits_enabled:  # placo switches: no task object behind them
             self.solver.enable_joint_limits(limits[0])
             self.solver.enable_velocity_limits(limits[1])
             self._limits_enabled = limits
-        for spec in task_set.constraints:
-            if isinstance(spec, (JointPositionLimits, JointVelocityLimits)):
-                continue
-            present.add(spec.name)
+        compilable = [
+            spec
+            for spec in (*task_set.tasks, *task_set.constraints)
+            if not isinstance(spec, (JointPositionLimits, JointVelocityLimits))
+        ]
+        bound: list[tuple[_Compiled, Task | Constraint]] = []
+        for spec in compilable:
             compiled = self._compiled.get(spec.name)
             if compiled is None:
                 compiled = self._compiled[spec.name] = self._compile(spec)
             compiled.active = True
             compiled.update(spec)
             bound.append((compiled, spec))
+        present = {spec.name for spec in compilable}
         for name, compiled in self._compiled.items():
             if name not in present and compiled.active:
                 compiled.disable()
