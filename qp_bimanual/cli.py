@@ -26,6 +26,15 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
         default="auto",
         help="self-collision avoidance (auto: the robot record's default)",
     )
+    p.add_argument(
+        "--collision-margin", type=float, default=None, help="distance kept between bodies, m"
+    )
+    p.add_argument(
+        "--collision-trigger",
+        type=float,
+        default=None,
+        help="pairs closer than this (m) become constraints (default: robot record)",
+    )
     p.add_argument("--dt", type=float, default=0.01, help="control tick in s (default 0.01)")
     p.add_argument("--scale", type=float, default=None, help="motion scale (default: robot record)")
 
@@ -51,6 +60,8 @@ def _make_controller(args: argparse.Namespace):
     config = ControllerConfig(
         dt=args.dt,
         self_collision={"auto": None, "on": True, "off": False}[args.self_collision],
+        self_collision_margin=args.collision_margin,
+        self_collision_trigger=args.collision_trigger,
         retarget=RetargetConfig(motion_scale=args.scale),
     )
     return SharedController(robot, config)
