@@ -87,13 +87,12 @@ class _CompiledPose(_Compiled):
         self.configure(spec.priority, (spec.position_weight, spec.orientation_weight))
 
 
-class _CompiledWeighted(_Compiled):
-    def update(self, spec: Regularization | SelfCollisionAvoidance) -> None:
-        weight = getattr(spec, "weight", 1.0)
-        self.configure(spec.priority, (weight,))
+class _CompiledRegularization(_Compiled):
+    def update(self, spec: Regularization) -> None:
+        self.configure(spec.priority, (spec.weight,))
 
 
-class _CompiledPosture(_CompiledWeighted):
+class _CompiledPosture(_Compiled):
     def __init__(self, handle: object, spec: Posture, joint_names: tuple[str, ...]) -> None:
         super().__init__(handle, spec)
         self.joint_names = joint_names
@@ -106,7 +105,7 @@ class _CompiledPosture(_CompiledWeighted):
         self.configure(spec.priority, (spec.weight,))
 
 
-class _CompiledSelfCollision(_CompiledWeighted):
+class _CompiledSelfCollision(_Compiled):
     def update(self, spec: SelfCollisionAvoidance) -> None:
         self.handle.self_collisions_margin = spec.margin
         self.handle.self_collisions_trigger = spec.trigger
@@ -149,7 +148,7 @@ class PlacoQPBackend:
         return _CompiledPose(handle, spec)
 
     def _make_regularization(self, spec: Regularization) -> _Compiled:
-        return _CompiledWeighted(self.solver.add_regularization_task(spec.weight), spec)
+        return _CompiledRegularization(self.solver.add_regularization_task(spec.weight), spec)
 
     def _make_posture(self, spec: Posture) -> _Compiled:
         if len(spec.q_target) != self.robot.n_joints:
