@@ -40,6 +40,17 @@ def test_demo_headless_runs_to_completion() -> None:
     assert "limit violations 0, velocity violations 0" in out.stdout
 
 
+def test_scenario_script_runs_from_a_checkout() -> None:
+    """`python scenarios/demo.py --headless` runs like `qp-bimanual demo --headless`."""
+    script = Path(__file__).resolve().parent.parent / "scenarios" / "demo.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--headless", "--duration", "1"],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert out.returncode == 0, out.stderr
+    assert "101 ticks" in out.stdout
+
+
 def test_replay_json_summary(demo_file: Path, capsys) -> None:
     """`replay --json -` prints the documented summary; limits hold and tracking is tight."""
     assert main(["replay", str(demo_file), "--headless", "--json", "-"]) == 0
