@@ -173,16 +173,18 @@ class SharedController:
         q_prev = self.q
         lower = np.maximum(robot.q_lower, q_prev - self._max_step)
         upper = np.minimum(robot.q_upper, q_prev + self._max_step)
-        q_cmd = np.clip(result.q, lower, upper)
+        # ufuncs rather than np.clip: same result, a third of the call overhead
+        q_cmd = np.minimum(np.maximum(result.q, lower), upper)
+        clamped = q_cmd - result.q
         limit_violations = velocity_violations = 0
-        if np.max(np.abs(q_cmd - result.q)) > LIMIT_TOLERANCE:  # rare: count what was wrong
+        if clamped.any() and np.abs(clamped).max() > LIMIT_TOLERANCE:  # rare: count them
             outside = (result.q < robot.q_lower - LIMIT_TOLERANCE) | (
                 result.q > robot.q_upper + LIMIT_TOLERANCE
             )
             too_fast = np.abs(result.q - q_prev) > self._max_step + LIMIT_TOLERANCE
             limit_violations = int(np.count_nonzero(outside))
             velocity_violations = int(np.count_nonzero(too_fast))
-        if result.status == "ok" and not (q_cmd != result.q).any():
+        if result.status == "ok" and not clamped.any():
             robot.wrapper.update_kinematics()  # the solver already wrote q_cmd into the model
         else:
             robot.set_q(q_cmd)

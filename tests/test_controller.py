@@ -239,3 +239,34 @@ def test_a_task_absent_from_the_task_set_is_switched_off(default_robot) -> None:
     assert not compiled.active and compiled.weights == (0.0, 0.0)
     backend.solve(full)
     assert compiled.active and compiled.weights == (right.position_weight, right.orientation_weight)
+
+
+class _OvershootingSolver:
+    """Stands in for a buggy solver: jumps every joint by 0.5 rad and past its upper limit."""
+
+    def __init__(self, real, robot) -> None:
+        self._real, self._robot = real, robot
+
+    def solve(self, apply: bool):
+        q = self._robot.wrapper.state.q.copy()
+        q[self._robot.q_index] += 0.5
+        q[self._robot.q_index[0]] = self._robot.q_upper[0] + 0.1
+        self._robot.wrapper.state.q = q
+
+    def __getattr__(self, name):
+        return getattr(self._real, name)
+
+
+def test_unsafe_solver_output_is_counted_and_never_emitted(default_robot) -> None:
+    """A solver step beyond v_max·dt or past a limit is counted, and clamped before output."""
+    controller = SharedController(default_robot, ControllerConfig())
+    robot = default_robot
+    q_prev = controller.step(hand_frame(0.0, REST_HANDS)).q
+    controller.backend.solver = _OvershootingSolver(controller.backend.solver, robot)
+    command = controller.step(hand_frame(0.01, REST_HANDS))
+    assert command.diagnostics.velocity_violations == robot.n_joints
+    assert command.diagnostics.limit_violations >= 1
+    assert np.all(np.abs(command.q - q_prev) <= robot.v_max * 0.01 + 1e-12)
+    assert np.all(command.q <= robot.q_upper) and np.all(command.q >= robot.q_lower)
+    assert np.allclose(robot.get_q(), command.q)  # the model holds what was emitted
+    assert controller.stats.velocity_violations == robot.n_joints
