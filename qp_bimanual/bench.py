@@ -1,7 +1,7 @@
 """Benchmark of the control tick: median and p99 per stage, per robot configuration.
 
-All configurations run in one process, one after the other, on the same scripted
-two-hand motion, so their ratios are measured side by side. Stages: ``retarget``,
+All configurations run in one process on the same scripted two-hand motion, taking
+turns in blocks of 500 ticks, so their ratios are measured side by side. Stages: ``retarget``,
 ``policy``, ``qp`` (placo solve, which includes the self-collision distance queries
 when on), ``safety`` (verification, clamping, forward kinematics) and ``tick`` (the
 whole ``SharedController.step``). ``self_collision`` is the pair-distance query alone
@@ -21,6 +21,8 @@ import numpy as np
 from qp_bimanual.command import TIMED_STAGES
 
 WARMUP_TICKS = 100
+BLOCK_TICKS = 500  # configurations take turns in blocks of this many ticks (the first tick
+# of a block runs with cold caches: keep that well under 1 % of the ticks, or it is the p99)
 
 
 def _configurations(robots: list[str] | None) -> list[tuple[str, bool]]:
@@ -36,59 +38,80 @@ def _configurations(robots: list[str] | None) -> list[tuple[str, bool]]:
     return configs
 
 
-def bench_configuration(robot_name: str, self_collision: bool, ticks: int, seed: int) -> dict:
-    """Run ``ticks`` ticks of the scripted demo motion and time every stage."""
-    from qp_bimanual.controller import ControllerConfig, SharedController
-    from qp_bimanual.input.sources import ScriptedBimanualSource
-    from qp_bimanual.robot import load_robot
+class _Bench:
+    """One configuration: its own robot model, controller and copy of the motion."""
 
-    robot = load_robot(robot_name)
-    controller = SharedController(robot, ControllerConfig(self_collision=self_collision))
-    dt = controller.config.dt
-    source = ScriptedBimanualSource(duration=(ticks + WARMUP_TICKS) * dt, seed=seed)
-    stages: dict[str, list[float]] = {k: [] for k in (*TIMED_STAGES, "self_collision")}
-    distances = robot.wrapper.distances
-    clock = time.perf_counter
-    gc.collect()
-    for k in range(ticks + WARMUP_TICKS):
-        t = k * dt
-        command = controller.step(source.frame_at(t), t)
-        if self_collision:
-            t0 = clock()
-            distances()
-            t_sc = (clock() - t0) * 1e6
-        if k < WARMUP_TICKS:
-            continue
-        for key, value in command.diagnostics.timing_us.items():
-            stages[key].append(value)
-        if self_collision:
-            stages["self_collision"].append(t_sc)
-    stats = controller.stats
-    return {
-        "robot": robot_name,
-        "dof": robot.n_joints,
-        "self_collision": self_collision,
-        "pairs": len(robot.description.self_collision.pairs) if self_collision else 0,
-        "ticks": ticks,
-        "stages_us": {
-            key: {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
-            for key, v in stages.items()
-            if v
-        },
-        "qp_failures": stats.qp_failures,
-        "limit_violations": stats.limit_violations,
-        "velocity_violations": stats.velocity_violations,
-    }
+    def __init__(self, robot_name: str, self_collision: bool, total_ticks: int, seed: int) -> None:
+        from qp_bimanual.controller import ControllerConfig, SharedController
+        from qp_bimanual.input.sources import ScriptedBimanualSource
+        from qp_bimanual.robot import load_robot
+
+        self.robot = load_robot(robot_name)
+        self.self_collision = self_collision
+        self.controller = SharedController(
+            self.robot, ControllerConfig(self_collision=self_collision)
+        )
+        dt = self.controller.config.dt
+        source = ScriptedBimanualSource(duration=total_ticks * dt, seed=seed)
+        # Frames are generated up front: the source is not part of the tick.
+        self.frames = [(k * dt, source.frame_at(k * dt)) for k in range(total_ticks)]
+        self.k = 0
+        self.stages: dict[str, list[float]] = {key: [] for key in (*TIMED_STAGES, "self_collision")}
+
+    def run(self, n: int) -> None:
+        distances = self.robot.wrapper.distances
+        clock = time.perf_counter
+        for _ in range(n):
+            t, frame = self.frames[self.k]
+            command = self.controller.step(frame, t)
+            if self.self_collision:
+                t0 = clock()
+                distances()
+                t_sc = (clock() - t0) * 1e6
+            if self.k >= WARMUP_TICKS:
+                for key, value in command.diagnostics.timing_us.items():
+                    self.stages[key].append(value)
+                if self.self_collision:
+                    self.stages["self_collision"].append(t_sc)
+            self.k += 1
+
+    def result(self) -> dict:
+        stats = self.controller.stats
+        return {
+            "robot": self.robot.name,
+            "dof": self.robot.n_joints,
+            "self_collision": self.self_collision,
+            "pairs": len(self.robot.description.self_collision.pairs) if self.self_collision else 0,
+            "ticks": len(self.stages["tick"]),
+            "stages_us": {
+                key: {"median": float(np.median(v)), "p99": float(np.percentile(v, 99))}
+                for key, v in self.stages.items()
+                if v
+            },
+            "qp_failures": stats.qp_failures,
+            "limit_violations": stats.limit_violations,
+            "velocity_violations": stats.velocity_violations,
+        }
 
 
 def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int = 0) -> dict:
-    """Benchmark every configuration; returns a JSON-ready dict."""
-    results = [bench_configuration(name, sc, ticks, seed) for name, sc in _configurations(robots)]
+    """Benchmark every configuration; returns a JSON-ready dict.
+
+    The configurations are interleaved in blocks of ``BLOCK_TICKS`` ticks, round robin,
+    so that the slow and fast phases of a shared machine fall on all of them alike and
+    their ratios stay meaningful.
+    """
+    total = ticks + WARMUP_TICKS
+    benches = [_Bench(name, sc, total, seed) for name, sc in _configurations(robots)]
+    gc.collect()
+    for start in range(0, total, BLOCK_TICKS):
+        for bench in benches:
+            bench.run(min(BLOCK_TICKS, total - start))
     return {
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
         f"{platform.python_implementation()} {platform.python_version()}",
         "ticks_per_configuration": ticks,
-        "results": results,
+        "results": [bench.result() for bench in benches],
     }
 
 
