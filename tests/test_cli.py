@@ -90,3 +90,17 @@ def test_replaying_a_recording_reproduces_the_joint_trajectory(
     assert np.array_equal(a.t, b.t)
     assert np.array_equal(a.q, b.q)
     assert np.all(a.limit_violations == 0)
+
+
+def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
+    """`bench` prints median/p99 for retarget, qp, self-collision and tick (no timing asserts)."""
+    assert main(["bench", "--ticks", "20", "--robots", "qpb-torso", "--json", "-"]) == 0
+    results = json.loads(capsys.readouterr().out)["results"]
+    assert [(r["robot"], r["self_collision"]) for r in results] == [
+        ("qpb-torso", True),
+        ("qpb-torso", False),
+    ]
+    for r in results:
+        assert r["ticks"] == 20 and r["limit_violations"] == 0
+        assert {"retarget", "qp", "safety", "tick"} <= set(r["stages_us"])
+        assert ("self_collision" in r["stages_us"]) == r["self_collision"]
