@@ -86,7 +86,11 @@ def _pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 class SharedController:
-    """Hand frames in, safe joint commands out."""
+    """Hand frames in, safe joint commands out.
+
+    The controller owns the configuration of ``robot``'s kinematic model (it writes the
+    commanded q into it every tick): give each controller its own loaded robot.
+    """
 
     def __init__(self, robot: LoadedRobot, config: ControllerConfig | None = None) -> None:
         self.robot = robot
@@ -122,7 +126,8 @@ class SharedController:
         self.reset()
 
     def reset(self, q: np.ndarray | None = None) -> None:
-        """Back to ``q`` (default: the ready posture), goals at the end effectors, disengaged."""
+        """Back to ``q`` (default: the ready posture) with the goals at the end effectors;
+        the arms engage at the next valid sample if ``auto_engage``, else stay clutched."""
         q0 = self.robot.q_ready if q is None else np.asarray(q, dtype=float)
         if q0.shape != (self.robot.n_joints,):
             raise ConfigError(f"reset: q must have {self.robot.n_joints} entries, got {q0.shape}")
