@@ -25,7 +25,7 @@ from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.policy import MimicryPolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.robot.loader import LoadedRobot
-from qp_bimanual.tasks import SelfCollisionAvoidance
+from qp_bimanual.tasks import JointPositionLimits, JointVelocityLimits, SelfCollisionAvoidance
 
 # Numerical slack when *verifying* the solver output: QP solvers meet bounds to ~1e-9.
 LIMIT_TOLERANCE = 1e-7  # [rad]
@@ -183,12 +183,10 @@ class SharedController:
         clamped = q_cmd - result.q
         limit_violations = velocity_violations = 0
         if clamped.any() and np.abs(clamped).max() > LIMIT_TOLERANCE:  # rare: count them
-            outside = (result.q < robot.q_lower - LIMIT_TOLERANCE) | (
-                result.q > robot.q_upper + LIMIT_TOLERANCE
-            )
-            too_fast = np.abs(result.q - q_prev) > self._max_step + LIMIT_TOLERANCE
-            limit_violations = int(np.count_nonzero(outside))
-            velocity_violations = int(np.count_nonzero(too_fast))
+            outside = JointPositionLimits.violation(result.q, robot.q_lower, robot.q_upper)
+            too_fast = JointVelocityLimits.violation(result.q - q_prev, robot.v_max, dt)
+            limit_violations = int(np.count_nonzero(outside > LIMIT_TOLERANCE))
+            velocity_violations = int(np.count_nonzero(too_fast > LIMIT_TOLERANCE))
         if result.status == "ok" and not clamped.any():
             robot.wrapper.update_kinematics()  # the solver already wrote q_cmd into the model
         else:

@@ -16,14 +16,6 @@ import numpy as np
 _EPS = 1e-12
 
 
-def quat_normalize(q: np.ndarray) -> np.ndarray:
-    """Return q / ‖q‖; raises ValueError for a zero or non-finite quaternion."""
-    n = float(np.linalg.norm(q))
-    if not math.isfinite(n) or n < 1e-9:
-        raise ValueError(f"quaternion {q} is zero or not finite")
-    return np.asarray(q, dtype=float) / n
-
-
 def quat_to_matrix(q: np.ndarray | list[float]) -> np.ndarray:
     """Rotation matrix of the unit quaternion (x, y, z, w)."""
     x, y, z, w = q.tolist() if isinstance(q, np.ndarray) else q
@@ -103,11 +95,6 @@ def rotation_log(R: np.ndarray) -> np.ndarray:
 def rotation_angle(R: np.ndarray) -> float:
     """Angle (rad) of the rotation R, in [0, π]."""
     return math.acos(max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0))))
-
-
-def quat_log_relative(q_prev: np.ndarray, q_now: np.ndarray) -> np.ndarray:
-    """Rotation vector of q_prev⁻¹ q_now (rad), taking the shorter of ±q."""
-    return rotation_log(quat_to_matrix(q_prev).T @ quat_to_matrix(q_now))
 
 
 def make_pose(R: np.ndarray, p: np.ndarray) -> np.ndarray:

@@ -71,7 +71,6 @@ class RetargetOutput:
     T_world_hand: np.ndarray
     engaged: np.ndarray  # (2,) bool
     rejected_jump: np.ndarray  # (2,) bool
-    latched: np.ndarray  # (2,) bool: an arm (re-)latched this tick (engage or jump)
 
 
 class MimicryRetargeter:
@@ -164,7 +163,6 @@ class MimicryRetargeter:
             T_world_ee: (2, 4, 4) current end-effector poses (used when latching).
         """
         rejected = [False, False]
-        latched = [False, False]
         T_world_hand = np.full((2, 4, 4), np.nan)
         valid = frame.valid.tolist()
         positions = frame.position.tolist()
@@ -178,12 +176,10 @@ class MimicryRetargeter:
                 self._latch(side, T_hand_scaled, T_world_ee[side])
                 self._engage_requested[side] = False
                 self._engaged[side] = True
-                latched[side] = True
             elif self._engaged[side] and self._is_jump(side, frame.t, p, q):
                 # Re-latch at the current goal: the goal continues, the jump is absorbed.
                 self._latch(side, T_hand_scaled, self.T_world_goal[side].copy())
                 rejected[side] = True
-                latched[side] = True
             if self._ever_latched[side]:
                 T_world_hand[side] = self._A[side] @ T_hand_scaled @ self._B[side]
                 if self._engaged[side]:
@@ -194,5 +190,4 @@ class MimicryRetargeter:
             T_world_hand,
             np.array(self._engaged),
             np.array(rejected),
-            np.array(latched),
         )

@@ -14,7 +14,8 @@ from qp_bimanual.tasks.base import Constraint
 class JointPositionLimits(Constraint):
     """q_min ≤ q + Δq ≤ q_max for every controlled joint (limits from the robot)."""
 
-    def violation(self, q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def violation(q: np.ndarray, q_min: np.ndarray, q_max: np.ndarray) -> np.ndarray:
         """Per-joint amount [rad] by which ``q`` leaves its limits (0 inside)."""
         return np.maximum(q_min - q, 0.0) + np.maximum(q - q_max, 0.0)
 
@@ -23,7 +24,8 @@ class JointPositionLimits(Constraint):
 class JointVelocityLimits(Constraint):
     """|Δq| ≤ v_max · dt per tick (v_max from the robot record, dt the tick [s])."""
 
-    def violation(self, dq_step: np.ndarray, v_max: np.ndarray, dt: float) -> np.ndarray:
+    @staticmethod
+    def violation(dq_step: np.ndarray, v_max: np.ndarray, dt: float) -> np.ndarray:
         """Per-joint amount [rad] by which a step exceeds v_max · dt (0 inside)."""
         return np.maximum(np.abs(dq_step) - v_max * dt, 0.0)
 

@@ -24,9 +24,3 @@ class TaskSet:
         dup = sorted({n for n in names if names.count(n) > 1})
         if dup:
             raise ConfigError(f"TaskSet: duplicate task names {dup}")
-
-    def find(self, name: str) -> Task | Constraint:
-        for item in (*self.tasks, *self.constraints):
-            if item.name == name:
-                return item
-        raise KeyError(f"no task named {name!r}; tasks: {[t.name for t in self.tasks]}")

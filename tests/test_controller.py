@@ -166,7 +166,7 @@ def test_infeasible_hard_task_falls_back_to_soft(default_robot) -> None:
     q0 = default_robot.get_q()
     result = backend.solve(task_set)
     assert result.status == "soft_fallback"
-    assert "hard" not in result.error.lower() or result.error  # the failure is reported
+    assert result.error  # the full problem's failure is reported
     assert np.all(np.abs(result.q - q0) <= default_robot.v_max * backend.dt + 1e-9)
 
 
