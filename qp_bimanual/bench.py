@@ -2,11 +2,15 @@
 
 All configurations run in one process on the same scripted two-hand motion, taking
 turns in blocks of 500 ticks, so their ratios are measured side by side. Stages: ``retarget``,
-``policy``, ``qp`` (placo solve, which includes the self-collision distance queries
-when on), ``safety`` (verification, clamping, forward kinematics) and ``tick`` (the
-whole ``SharedController.step``). ``self_collision`` is the pair-distance query alone
-(``RobotWrapper.distances()`` on the same configuration), timed outside the tick, to
-show what collision avoidance costs inside ``qp``.
+``policy`` (assistance policy, including the self-handover NLP), ``arbitration`` (the
+NLP alone, on the ticks it runs), ``qp`` (placo solve, which includes the self-collision
+distance queries when on), ``safety`` (verification, clamping, forward kinematics) and
+``tick`` (the whole ``SharedController.step``). ``self_collision`` is the pair-distance
+query alone (``RobotWrapper.distances()`` on the same configuration), timed outside the
+tick, to show what collision avoidance costs inside ``qp``.
+
+Every robot runs plain mimicry (action ``null``); the default robot also runs with
+each assistance mode engaged for the whole run (a constant action label).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import time
 
 import numpy as np
 
+from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.command import TIMED_STAGES
 
 WARMUP_TICKS = 100
@@ -25,29 +30,44 @@ BLOCK_TICKS = 500  # configurations take turns in blocks of this many ticks (the
 # of a block runs with cold caches: keep that well under 1 % of the ticks, or it is the p99)
 
 
-def _configurations(robots: list[str] | None) -> list[tuple[str, bool]]:
+# Actions benchmarked on the default robot (one per assistance mode; the left-hand
+# variants are the same code with the sides swapped).
+MODE_ACTIONS: tuple[str, ...] = (
+    "fixed_offset",
+    "right_hand_fixed",
+    "self_handover",
+    "right_hand_seeking",
+)
+
+
+def _configurations(robots: list[str] | None) -> list[tuple[str, bool, str]]:
     from qp_bimanual.robot import DEFAULT_ROBOT, available_robots, load_description
 
     names = robots or [DEFAULT_ROBOT, *[r for r in available_robots() if r != DEFAULT_ROBOT]]
-    configs: list[tuple[str, bool]] = []
+    configs: list[tuple[str, bool, str]] = []
     for name in names:
         description = load_description(name)
         if description.self_collision.pairs:
-            configs.append((name, True))
-        configs.append((name, False))
+            configs.append((name, True, NULL_LABEL))
+            if name == DEFAULT_ROBOT:
+                configs += [(name, True, action) for action in MODE_ACTIONS]
+        configs.append((name, False, NULL_LABEL))
     return configs
 
 
 class _Bench:
     """One configuration: its own robot model, controller and copy of the motion."""
 
-    def __init__(self, robot_name: str, self_collision: bool, total_ticks: int, seed: int) -> None:
+    def __init__(
+        self, robot_name: str, self_collision: bool, action: str, total_ticks: int, seed: int
+    ) -> None:
         from qp_bimanual.controller import ControllerConfig, SharedController
         from qp_bimanual.input.sources import ScriptedBimanualSource
         from qp_bimanual.robot import load_robot
 
         self.robot = load_robot(robot_name)
         self.self_collision = self_collision
+        self.action = action
         self.controller = SharedController(
             self.robot, ControllerConfig(self_collision=self_collision)
         )
@@ -63,14 +83,15 @@ class _Bench:
         clock = time.perf_counter
         for _ in range(n):
             t, frame = self.frames[self.k]
-            command = self.controller.step(frame, t)
+            command = self.controller.step(frame, t, self.action)
             if self.self_collision:
                 t0 = clock()
                 distances()
                 t_sc = (clock() - t0) * 1e6
             if self.k >= WARMUP_TICKS:
                 for key, value in command.diagnostics.timing_us.items():
-                    self.stages[key].append(value)
+                    if key != "arbitration" or command.diagnostics.arbitration_ok is not None:
+                        self.stages[key].append(value)
                 if self.self_collision:
                     self.stages["self_collision"].append(t_sc)
             self.k += 1
@@ -79,6 +100,7 @@ class _Bench:
         stats = self.controller.stats
         return {
             "robot": self.robot.name,
+            "action": self.action,
             "dof": self.robot.n_joints,
             "self_collision": self.self_collision,
             "pairs": len(self.robot.description.self_collision.pairs) if self.self_collision else 0,
@@ -91,6 +113,7 @@ class _Bench:
             "qp_failures": stats.qp_failures,
             "limit_violations": stats.limit_violations,
             "velocity_violations": stats.velocity_violations,
+            "arbitration_failures": stats.arbitration_failures,
         }
 
 
@@ -102,7 +125,9 @@ def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int
     their ratios stay meaningful.
     """
     total = ticks + WARMUP_TICKS
-    benches = [_Bench(name, sc, total, seed) for name, sc in _configurations(robots)]
+    benches = [
+        _Bench(name, sc, action, total, seed) for name, sc, action in _configurations(robots)
+    ]
     gc.collect()
     for start in range(0, total, BLOCK_TICKS):
         for bench in benches:
@@ -119,9 +144,11 @@ def format_table(results: dict) -> str:
     """Markdown table: one row per configuration, median / p99 per stage (µs)."""
     stages = (*TIMED_STAGES[:-1], "self_collision", "tick")
     header = (
-        "| robot | DoF | self-collision (pairs) | " + " | ".join(f"{s} µs" for s in stages) + " |"
+        "| robot | DoF | self-collision (pairs) | action | "
+        + " | ".join(f"{s} µs" for s in stages)
+        + " |"
     )
-    rule = "|" + "---|" * (3 + len(stages))
+    rule = "|" + "---|" * (4 + len(stages))
     rows = [header, rule]
     for r in results["results"]:
         cells = []
@@ -129,7 +156,9 @@ def format_table(results: dict) -> str:
             v = r["stages_us"].get(s)
             cells.append(f"{v['median']:.1f} / {v['p99']:.1f}" if v else "–")
         sc = f"on ({r['pairs']})" if r["self_collision"] else "off"
-        rows.append(f"| {r['robot']} | {r['dof']} | {sc} | " + " | ".join(cells) + " |")
+        rows.append(
+            f"| {r['robot']} | {r['dof']} | {sc} | {r['action']} | " + " | ".join(cells) + " |"
+        )
     rows.append("")
     rows.append(
         f"median / p99 over {results['ticks_per_configuration']} ticks each; {results['machine']}"

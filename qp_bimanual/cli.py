@@ -1,4 +1,4 @@
-"""Command line: ``qp-bimanual demo | replay | bench | robots``."""
+"""Command line: ``qp-bimanual demo | replay | bench | modes | robots``."""
 
 from __future__ import annotations
 
@@ -145,6 +145,20 @@ def cmd_bench(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_modes(args: argparse.Namespace) -> int:
+    from qp_bimanual.modes import MODE_NAMES, format_table, run_modes, targets_met
+
+    results = run_modes(args.robot, seed=args.seed, modes=args.modes or list(MODE_NAMES))
+    text = json.dumps(results, indent=2)
+    if args.json == "-":
+        print(text)
+    else:
+        if args.json:
+            Path(args.json).write_text(text + "\n")
+        print(format_table(results))
+    return 0 if targets_met(results) else 1
+
+
 def cmd_robots(args: argparse.Namespace) -> int:
     from qp_bimanual.robot import available_robots, load_description
 
@@ -192,6 +206,17 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", metavar="PATH", help="also write results as JSON ('-' = stdout only)"
     )
     bench.set_defaults(func=cmd_bench)
+
+    modes = sub.add_parser(
+        "modes",
+        help="each assistance mode ON vs OFF on a simulated operator (exit 1 if a target "
+        "is missed)",
+    )
+    modes.add_argument("--robot", default=None, help="bundled robot or .toml record")
+    modes.add_argument("--modes", nargs="*", default=None, help="subset of the experiments")
+    modes.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
+    modes.add_argument("--json", metavar="PATH", help="write results as JSON ('-' = stdout only)")
+    modes.set_defaults(func=cmd_modes)
 
     robots = sub.add_parser("robots", help="list the bundled robots")
     robots.set_defaults(func=cmd_robots)

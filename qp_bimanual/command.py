@@ -9,7 +9,8 @@ import numpy as np
 from qp_bimanual.hands import HandFrame
 
 # Stages timed every tick (µs). "tick" is the whole SharedController.step call.
-TIMED_STAGES: tuple[str, ...] = ("retarget", "policy", "qp", "safety", "tick")
+# "arbitration" (the self-handover NLP, part of "policy") is 0 on ticks it does not run.
+TIMED_STAGES: tuple[str, ...] = ("retarget", "policy", "arbitration", "qp", "safety", "tick")
 
 
 @dataclass(frozen=True, slots=True)
@@ -31,6 +32,10 @@ class TickDiagnostics:
         timing_us: stage → duration (µs), keys :data:`TIMED_STAGES`.
         position_error_m / orientation_error_rad: (2,) end effector vs goal, after the
             step.
+        action: the action label this tick was given.
+        mode: the engaged assistance mode key (``None``: mimicry).
+        mode_blend: mode key -> blend factor α (modes with α > 0).
+        arbitration_ok: self-handover NLP success this tick (``None``: it did not run).
     """
 
     tick: int
@@ -44,6 +49,10 @@ class TickDiagnostics:
     timing_us: dict[str, float]
     position_error_m: np.ndarray
     orientation_error_rad: np.ndarray
+    action: str = "null"
+    mode: str | None = None
+    mode_blend: dict[str, float] | None = None
+    arbitration_ok: bool | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -55,7 +64,8 @@ class Command:
         joint_names: controlled joints (waist, left arm, right arm order).
         q: commanded joint positions (rad), within limits.
         dq: commanded joint velocities (rad/s), |dq| <= v_max.
-        T_world_goal: (2, 4, 4) end-effector goals in the robot world, row ``Side``.
+        T_world_goal: (2, 4, 4) end-effector goals in the robot world, row ``Side`` (as
+            tracked: after the self-handover arbitration when it is engaged).
         T_world_ee: (2, 4, 4) end-effector poses reached by ``q``.
         engaged: (2,) which arms follow their hand (clutch state).
         hand_frame: the input sample this tick used.

@@ -1,8 +1,9 @@
 """The shared controller: one object, one ``step(hand_frame) -> Command`` per tick.
 
-Stages of a tick (each timed, µs): ``retarget`` (hand → goals), ``policy`` (goals →
-task set), ``qp`` (task set → Δq, placo), ``safety`` (verify and enforce limits), and
-``tick`` (the whole call). The controller is deterministic for a given input sequence.
+Stages of a tick (each timed, µs): ``retarget`` (hand → goals), ``policy`` (action and
+goals → task set, including ``arbitration``, the self-handover NLP, when it runs),
+``qp`` (task set → Δq, placo), ``safety`` (verify and enforce limits), and ``tick``
+(the whole call). The controller is deterministic for a given input sequence.
 
 Safety contract: every emitted command satisfies q_min ≤ q ≤ q_max and
 |q − q_prev| ≤ v_max·dt. The QP already enforces both; the safety stage *verifies* the
@@ -18,11 +19,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.backends.qp import PlacoQPBackend
 from qp_bimanual.command import Command, TickDiagnostics
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.policy import MimicryPolicy, MimicryWeights
+from qp_bimanual.policy import AssistanceConfig, AssistancePolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import JointPositionLimits, JointVelocityLimits, SelfCollisionAvoidance
@@ -41,6 +43,7 @@ class ControllerConfig:
         self_collision: avoid self-collisions; ``None`` = the robot record's default.
         self_collision_margin / self_collision_trigger: [m]; ``None`` = the record's.
         retarget: retargeting settings.
+        assistance: the assistance modes (enable flags, weights, switching time).
         auto_engage: engage both arms at the first valid sample.
     """
 
@@ -50,6 +53,7 @@ class ControllerConfig:
     self_collision_margin: float | None = None  # [m]
     self_collision_trigger: float | None = None  # [m]
     retarget: RetargetConfig = field(default_factory=RetargetConfig)
+    assistance: AssistanceConfig = field(default_factory=AssistanceConfig)
     auto_engage: bool = True
 
     def __post_init__(self) -> None:
@@ -69,6 +73,8 @@ class LoopStats:
     limit_violations: int = 0  # joint-ticks, solver output outside position limits
     velocity_violations: int = 0  # joint-ticks, solver output above v_max·dt
     rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
+    arbitration_solves: int = 0  # self-handover NLP solves
+    arbitration_failures: int = 0  # ... that failed (the relative goals were used)
 
 
 def _pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -135,7 +141,10 @@ class SharedController:
         self.robot.set_q(self.q)
         self.T_world_ee = self._ee_poses()
         self.retargeter.reset_goals(self.T_world_ee)
-        self.policy = MimicryPolicy(self.robot, self.config.weights, self.self_collision)
+        self.policy = AssistancePolicy(
+            self.robot, self.config.weights, self.self_collision, self.config.assistance
+        )
+        self.hand_distance = 0.0  # [m, robot units] last valid operator hand distance
         self.tick = 0
         if self.config.auto_engage:
             self.retargeter.engage()
@@ -156,22 +165,28 @@ class SharedController:
             out[side] = get(frame)
         return out
 
-    def step(self, frame: HandFrame, t: float | None = None) -> Command:
+    def step(self, frame: HandFrame, t: float | None = None, action: str = NULL_LABEL) -> Command:
         """Run one control tick on ``frame`` and return the command.
 
         ``t`` is the tick time [s] (default: the sample time ``frame.t``); a loop that
-        resamples a source at a fixed rate passes its own tick time.
+        resamples a source at a fixed rate passes its own tick time. ``action`` is the
+        recognised action (SPEC section 2) that selects the assistance mode.
         """
         clock = time.perf_counter
         t_start = clock()
         robot, dt = self.robot, self.config.dt
         retarget = self.retargeter.update(frame, self.T_world_ee)
+        if frame.all_valid:
+            p = frame.position
+            self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
         t_retarget = clock()
 
-        task_set = self.policy.task_set(retarget.T_world_goal)
+        decision = self.policy.step(
+            action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt
+        )
         t_policy = clock()
 
-        result = self.backend.solve(task_set)
+        result = self.backend.solve(decision.task_set)
         t_qp = clock()
 
         # Safety: verify the solver output, count, then enforce (never trust blindly).
@@ -195,7 +210,8 @@ class SharedController:
         self.T_world_ee = T_ee = self._ee_poses()
         t_safety = clock()
 
-        position_error, orientation_error = _pose_errors(T_ee, retarget.T_world_goal)
+        T_world_goal = decision.T_world_goal
+        position_error, orientation_error = _pose_errors(T_ee, T_world_goal)
         stats = self.stats
         stats.ticks += 1
         stats.invalid_samples += not frame.all_valid
@@ -206,10 +222,15 @@ class SharedController:
         stats.velocity_violations += velocity_violations
         if retarget.rejected_jump.any():
             stats.rejected_jumps += int(retarget.rejected_jump.sum())
+        arbitration = decision.arbitration
+        if arbitration is not None:
+            stats.arbitration_solves += 1
+            stats.arbitration_failures += not arbitration.success
         t_end = clock()
         timing = {
             "retarget": (t_retarget - t_start) * 1e6,
             "policy": (t_policy - t_retarget) * 1e6,
+            "arbitration": self.policy.handover.last_solve_us if arbitration is not None else 0.0,
             "qp": (t_qp - t_policy) * 1e6,
             "safety": (t_safety - t_qp) * 1e6,
             "tick": (t_end - t_start) * 1e6,
@@ -226,13 +247,17 @@ class SharedController:
             timing_us=timing,
             position_error_m=position_error,
             orientation_error_rad=orientation_error,
+            action=action,
+            mode=decision.mode,
+            mode_blend=decision.blend,
+            arbitration_ok=None if arbitration is None else arbitration.success,
         )
         command = Command(
             t=frame.t if t is None else t,
             joint_names=robot.joint_names,
             q=q_cmd.copy(),
             dq=(q_cmd - q_prev) / dt,
-            T_world_goal=retarget.T_world_goal,
+            T_world_goal=T_world_goal,
             T_world_ee=T_ee,
             engaged=retarget.engaged,
             hand_frame=frame,

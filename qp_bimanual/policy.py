@@ -1,32 +1,64 @@
-"""Assistance policy: from the current goals (and, later, the recognised action) to the
-task set of one tick.
+"""Assistance policy: from the recognised action and the current goals to the task set
+of one tick (SPEC section 6).
 
-This module holds the default *mimicry* policy: each end effector tracks its goal
-(position and orientation, equal weights), with light regularisation and a very light
-posture pull, under hard joint position and velocity limits and (where the robot has
-collision geometry and it is enabled) hard self-collision avoidance. The task objects
-are created once and updated in place, so the backend sees the same names every tick.
+Every task exists for the whole run and is updated in place, so the backend compiles
+each once and sees the same names every tick; a mode that is off has its weights at
+zero. The default (``null``) set is mimicry: each end effector tracks its goal, with
+light regularisation and a very light posture pull, under hard joint position and
+velocity limits and, where enabled, hard self-collision avoidance.
+
+Modes (each with an enable flag, for the paper's ablations) and what they change:
+
+=================  =====================================================================
+action             effect
+=================  =====================================================================
+fixed_offset       pose tasks fade out; :class:`FixedOffset` (relative pose + proxy) in
+*_hand_fixed       :class:`HoldStill` on the static hand's end effector
+self_handover      both hands decelerate (:class:`EndEffectorVelocity`, 1 → 2 over 1 s);
+                   goals arbitrated by the CasADi NLP and blended by hand distance
+*_hand_seeking     the other hand's pose weights halve (:class:`SeekingPriority`)
+=================  =====================================================================
+
+Switching (SPEC 6.5): each mode has a ramp r ∈ [0, 1] that moves toward 1 while its
+action is recognised and toward 0 otherwise, at rate 1 / ``switch_time``, and a blend
+factor α = 3r² − 2r³ (smoothstep: it starts and ends with zero rate, so a switch puts no
+step into the joint velocities). Every weight the mode touches is interpolated with α;
+the dominant weights that are latched with zero error (hold, fixed-offset relative
+pose) engage fast and release gradually (:func:`~qp_bimanual.tasks.base.blend_weight`).
+Latched quantities (fixed-offset
+transform, hold pose) are captured at activation from the current end-effector poses,
+so a newly engaged task starts with zero error.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import math
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
+from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.hands import SIDES
+from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import (
     Constraint,
     EndEffectorPose,
+    EndEffectorVelocity,
+    FixedOffset,
+    HoldStill,
     JointPositionLimits,
     JointVelocityLimits,
     Posture,
     Regularization,
+    SeekingPriority,
     SelfCollisionAvoidance,
+    SelfHandoverGoals,
+    SelfHandoverSettings,
     TaskSet,
 )
+from qp_bimanual.tasks.base import PRIORITIES, blend_weight
+from qp_bimanual.tasks.handover_arbitration import ArbitrationResult
 
 
 @dataclass(frozen=True)
@@ -46,31 +78,167 @@ class MimicryWeights:
     posture: float = 1e-6
 
     def __post_init__(self) -> None:
-        for name in ("position", "orientation", "regularization", "posture"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ConfigError(f"MimicryWeights.{name} must be >= 0, got {value!r}")
+        _check_nonnegative(self, ("position", "orientation", "regularization", "posture"))
 
 
-class MimicryPolicy:
-    """The null-action task set: independent pose tracking of both arms."""
+@dataclass(frozen=True)
+class AssistanceFlags:
+    """Which assistance modes may engage (all on: the paper's "assisted" condition)."""
+
+    fixed_offset: bool = True
+    hold_still: bool = True
+    self_handover: bool = True
+    seeking: bool = True
+
+    @classmethod
+    def none(cls) -> AssistanceFlags:
+        """Every mode off: plain mimicry whatever the action ("unassisted")."""
+        return cls(False, False, False, False)
+
+    @classmethod
+    def only(cls, *families: str) -> AssistanceFlags:
+        """Only the named families on (e.g. ``only("fixed_offset")``)."""
+        known = {f.name for f in fields(cls)}
+        unknown = set(families) - known
+        if unknown:
+            raise ConfigError(f"unknown assistance modes {sorted(unknown)}; known: {sorted(known)}")
+        return cls(**{name: name in families for name in known})
+
+
+@dataclass(frozen=True)
+class AssistanceConfig:
+    """Parameters of the assistance modes (validated on construction).
+
+    Attributes:
+        enabled: per-mode enable flags.
+        switch_time: blend time of a mode switch [s] (0: step).
+        fixed_offset_priority: ``hard`` (an equality of the QP, exact) or ``soft``.
+        fixed_offset_relative_weight: relative-pose weight when soft  # [cost] / [m]², [rad]²
+        fixed_offset_proxy_weight: proxy-frame tracking weight  # [cost] / [m]², [rad]²
+        hold_weight: hold-still pose weight  # [cost] / [m]², [rad]²
+        seeking_ratio: seeking-hand / other-hand pose weight (SPEC 6.4: 2)
+        self_handover: the self-handover mode's settings.
+    """
+
+    enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
+    switch_time: float = 0.3  # [s]
+    fixed_offset_priority: str = "hard"
+    fixed_offset_relative_weight: float = 1000.0
+    fixed_offset_proxy_weight: float = 1.0
+    hold_weight: float = 50.0
+    seeking_ratio: float = 2.0
+    self_handover: SelfHandoverSettings = field(default_factory=SelfHandoverSettings)
+
+    def __post_init__(self) -> None:
+        _check_nonnegative(
+            self,
+            (
+                "switch_time",
+                "fixed_offset_relative_weight",
+                "fixed_offset_proxy_weight",
+                "hold_weight",
+            ),
+        )
+        if self.fixed_offset_priority not in PRIORITIES:
+            raise ConfigError(
+                f"AssistanceConfig.fixed_offset_priority must be one of {PRIORITIES}, got "
+                f"{self.fixed_offset_priority!r}"
+            )
+        SeekingPriority(Side.LEFT, self.seeking_ratio)  # validates the ratio
+
+
+def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
+    for name in names:
+        value = getattr(obj, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise ConfigError(f"{type(obj).__name__}.{name} must be a number >= 0, got {value!r}")
+
+
+# Mode keys; the blend factors are kept per key.
+FIXED_OFFSET, SELF_HANDOVER = "fixed_offset", "self_handover"
+HOLD = {Side.LEFT: "hold_left", Side.RIGHT: "hold_right"}
+SEEK = {Side.LEFT: "seek_left", Side.RIGHT: "seek_right"}
+MODE_KEYS: tuple[str, ...] = (FIXED_OFFSET, *HOLD.values(), SELF_HANDOVER, *SEEK.values())
+
+# action label -> (enable flag, mode key)
+_MODE_OF_ACTION: dict[str, tuple[str, str]] = {
+    "fixed_offset": ("fixed_offset", FIXED_OFFSET),
+    "right_hand_fixed": ("hold_still", HOLD[Side.RIGHT]),
+    "left_hand_fixed": ("hold_still", HOLD[Side.LEFT]),
+    "self_handover": ("self_handover", SELF_HANDOVER),
+    "right_hand_seeking": ("seeking", SEEK[Side.RIGHT]),
+    "left_hand_seeking": ("seeking", SEEK[Side.LEFT]),
+}
+assert set(_MODE_OF_ACTION) | {NULL_LABEL} == set(ACTION_LABELS)
+
+
+@dataclass(frozen=True, slots=True)
+class PolicyOutput:
+    """What the policy decided this tick.
+
+    Attributes:
+        task_set: the task set to solve.
+        T_world_goal: (2, 4, 4) the goals actually tracked (arbitrated in self-handover).
+        mode: the engaged mode key (``None``: mimicry).
+        blend: mode key -> α (only modes with α > 0).
+        arbitration: the NLP result when the self-handover arbitration ran, else None.
+    """
+
+    task_set: TaskSet
+    T_world_goal: np.ndarray
+    mode: str | None
+    blend: dict[str, float]
+    arbitration: ArbitrationResult | None
+
+
+class AssistancePolicy:
+    """Maps (action, goals, end-effector poses, operator hand distance) to a task set."""
 
     def __init__(
         self,
         robot: LoadedRobot,
         weights: MimicryWeights,
         self_collision: SelfCollisionAvoidance | None,
+        config: AssistanceConfig | None = None,
     ) -> None:
+        self.weights = weights
+        self.config = config = config or AssistanceConfig()
+        T_world_ee = np.stack([robot.T_world_ee(side) for side in SIDES])
         self.pose_tasks = {
             side: EndEffectorPose(
                 name=f"{side.label}_ee_pose",
                 side=side,
-                T_world_target=robot.T_world_ee(side),
+                T_world_target=T_world_ee[side].copy(),
                 position_weight=weights.position,
                 orientation_weight=weights.orientation,
             )
             for side in SIDES
         }
+        self.hold_tasks = {
+            side: HoldStill(
+                name=f"{side.label}_hold_still",
+                side=side,
+                T_world_target=T_world_ee[side].copy(),
+                position_weight=0.0,
+                orientation_weight=0.0,
+            )
+            for side in SIDES
+        }
+        self.velocity_tasks = {
+            side: EndEffectorVelocity(name=f"{side.label}_ee_velocity", side=side, weight=0.0)
+            for side in SIDES
+        }
+        self.fixed_offset = FixedOffset(
+            name="fixed_offset",
+            priority=config.fixed_offset_priority,
+            relative_position_weight=config.fixed_offset_relative_weight,
+            relative_orientation_weight=config.fixed_offset_relative_weight,
+            proxy_position_weight=config.fixed_offset_proxy_weight,
+            proxy_orientation_weight=config.fixed_offset_proxy_weight,
+            blend=0.0,
+        )
+        self.handover = SelfHandoverGoals(config.self_handover)
+        self._seeking = {side: SeekingPriority(side, config.seeking_ratio) for side in SIDES}
         constraints: list[Constraint] = [
             JointPositionLimits("joint_position_limits"),
             JointVelocityLimits("joint_velocity_limits"),
@@ -80,14 +248,107 @@ class MimicryPolicy:
         self._task_set = TaskSet(
             tasks=[
                 *self.pose_tasks.values(),
+                *self.hold_tasks.values(),
+                *self.velocity_tasks.values(),
+                self.fixed_offset,
                 Regularization("regularization", weight=weights.regularization),
                 Posture("ready_posture", q_target=robot.q_ready.copy(), weight=weights.posture),
             ],
             constraints=constraints,
         )
+        self._ramp: dict[str, float] = dict.fromkeys(MODE_KEYS, 0.0)  # linear in time
+        self.blend: dict[str, float] = dict.fromkeys(MODE_KEYS, 0.0)  # smoothstep of it
+        self.mode: str | None = None
+        self._handover_time = 0.0  # [s] since the self-handover mode engaged
 
-    def task_set(self, T_world_goal: np.ndarray) -> TaskSet:
-        """The tick's task set with targets set to ``T_world_goal`` (2, 4, 4)."""
-        for side, task in self.pose_tasks.items():
-            task.T_world_target = T_world_goal[side]
-        return self._task_set
+    def mode_of(self, action: str) -> str | None:
+        """The mode key an action engages under the enable flags (None: mimicry)."""
+        if action == NULL_LABEL:
+            return None
+        try:
+            family, key = _MODE_OF_ACTION[action]
+        except KeyError:
+            raise ConfigError(f"unknown action {action!r}; known: {ACTION_LABELS}") from None
+        return key if getattr(self.config.enabled, family) else None
+
+    def _activate(self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray) -> None:
+        """Latch what the newly engaged mode needs (zero error at activation)."""
+        if mode == FIXED_OFFSET:
+            self.fixed_offset.latch(T_world_goal, T_world_ee)
+        elif mode == SELF_HANDOVER:
+            self._handover_time = 0.0
+            if self._ramp[SELF_HANDOVER] == 0.0:  # a fresh episode: warm start at the goals
+                self.handover.activate(T_world_goal[:, :3, 3])
+        else:
+            for side, key in HOLD.items():
+                if mode == key:
+                    self.hold_tasks[side].latch(T_world_ee[side])
+
+    def step(
+        self,
+        action: str,
+        T_world_goal: np.ndarray,
+        T_world_ee: np.ndarray,
+        hand_distance: float,
+        dt: float,
+    ) -> PolicyOutput:
+        """The task set of one tick.
+
+        Args:
+            action: the recognised action label (SPEC section 2).
+            T_world_goal: (2, 4, 4) relative-mapped goals from the retargeter.
+            T_world_ee: (2, 4, 4) current end-effector poses.
+            hand_distance: operator hand distance d_t in robot units [m].
+            dt: tick [s] (advances the blends).
+        """
+        mode = self.mode_of(action)
+        if mode != self.mode:
+            if mode is not None:
+                self._activate(mode, T_world_goal, T_world_ee)
+            self.mode = mode
+        switch_time = self.config.switch_time
+        rate = dt / switch_time if switch_time > 0 else 1.0
+        ramp = self._ramp
+        blend = self.blend
+        for key in MODE_KEYS:
+            a = ramp[key]
+            a = ramp[key] = min(a + rate, 1.0) if key == mode else max(a - rate, 0.0)
+            blend[key] = a * a * (3.0 - 2.0 * a)  # smoothstep: no velocity step at either end
+
+        arbitration = None
+        a_handover = blend[SELF_HANDOVER]
+        if a_handover > 0.0:
+            g = T_world_goal[:, :3, 3]
+            p, arbitration = self.handover.goals(g, hand_distance)
+            T_world_goal = T_world_goal.copy()
+            T_world_goal[:, :3, 3] = g + a_handover * (p - g)
+            if mode == SELF_HANDOVER:
+                self._handover_time += dt
+        w_velocity = a_handover * self.config.self_handover.velocity_weight(self._handover_time)
+
+        a_fixed = blend[FIXED_OFFSET]
+        if a_fixed > 0.0:
+            self.fixed_offset.track(T_world_goal)
+        self.fixed_offset.blend = a_fixed
+        self.fixed_offset.releasing = mode != FIXED_OFFSET
+
+        w = self.weights
+        for side in SIDES:
+            seeking = self._seeking[side.other]
+            scale = (1.0 - a_fixed) * seeking.pose_weight_scale(side, blend[SEEK[side.other]])
+            pose = self.pose_tasks[side]
+            pose.T_world_target = T_world_goal[side]
+            pose.position_weight = w.position * scale
+            pose.orientation_weight = w.orientation * scale
+            hold = self.hold_tasks[side]
+            hold.position_weight = hold.orientation_weight = blend_weight(
+                self.config.hold_weight, blend[HOLD[side]], engaging=mode == HOLD[side]
+            )
+            self.velocity_tasks[side].weight = w_velocity
+        return PolicyOutput(
+            task_set=self._task_set,
+            T_world_goal=T_world_goal,
+            mode=mode,
+            blend={k: v for k, v in blend.items() if v > 0.0},
+            arbitration=arbitration,
+        )

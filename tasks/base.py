@@ -36,6 +36,27 @@ def check_weight(value: float, field_name: str, owner: str) -> None:
         raise ConfigError(f"{owner}: {field_name} must be a finite number >= 0, got {value!r}")
 
 
+def blend_weight(weight: float, blend: float, engaging: bool) -> float:
+    """Weight of a *dominant* task (``weight`` W ≫ 1 against unit-weight tracking) that
+    is latched with zero error at activation (hold, fixed-offset relative pose), at
+    switching blend α ∈ [0, 1]:
+
+        engaging:   w = α W
+        releasing:  w = α W / (1 + W (1 − α))
+
+    Engaging, there is nothing to correct (zero error), so the task takes over fast: it
+    stops the motion it exists to stop (the operator's hands already move that way when
+    the action is recognised). Releasing, the task holds back a discrepancy between the
+    end effector and its goal; the second form makes the task's share of the solution,
+    w / (w + 1), fall in proportion to α, so the discrepancy is let go smoothly (scaling
+    W itself would keep the task in charge until the last ticks, then drop it at once).
+    Both forms equal W at α = 1.
+    """
+    if engaging:
+        return blend * weight
+    return blend * weight / (1.0 + weight * (1.0 - blend))
+
+
 @dataclass(eq=False)
 class Task:
     """Base of all tasks. ``name`` identifies the task across ticks (backends keep the

@@ -93,14 +93,20 @@ def test_replaying_a_recording_reproduces_the_joint_trajectory(
 
 
 def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
-    """`bench` prints median/p99 for retarget, qp, self-collision and tick (no timing asserts)."""
+    """`bench` reports median/p99 per stage for each configuration, each assistance mode
+    on the default robot, and the NLP stage only where it runs (no timing asserts)."""
     assert main(["bench", "--ticks", "20", "--robots", "qpb-torso", "--json", "-"]) == 0
     results = json.loads(capsys.readouterr().out)["results"]
-    assert [(r["robot"], r["self_collision"]) for r in results] == [
-        ("qpb-torso", True),
-        ("qpb-torso", False),
+    assert [(r["robot"], r["self_collision"], r["action"]) for r in results] == [
+        ("qpb-torso", True, "null"),
+        ("qpb-torso", True, "fixed_offset"),
+        ("qpb-torso", True, "right_hand_fixed"),
+        ("qpb-torso", True, "self_handover"),
+        ("qpb-torso", True, "right_hand_seeking"),
+        ("qpb-torso", False, "null"),
     ]
     for r in results:
         assert r["ticks"] == 20 and r["limit_violations"] == 0
-        assert {"retarget", "qp", "safety", "tick"} <= set(r["stages_us"])
+        assert {"retarget", "policy", "qp", "safety", "tick"} <= set(r["stages_us"])
         assert ("self_collision" in r["stages_us"]) == r["self_collision"]
+        assert ("arbitration" in r["stages_us"]) == (r["action"] == "self_handover")

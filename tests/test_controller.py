@@ -230,7 +230,8 @@ def test_a_task_absent_from_the_task_set_is_switched_off(default_robot) -> None:
     """Dropping a task from the set disables it (weight 0); bringing it back re-enables it."""
     controller = SharedController(default_robot, ControllerConfig())
     backend = controller.backend
-    full = controller.policy.task_set(controller.T_world_ee)
+    T_ee = controller.T_world_ee
+    full = controller.policy.step("null", T_ee, T_ee, 0.0, 0.01).task_set
     backend.solve(full)
     right = controller.policy.pose_tasks[Side.RIGHT]
     partial = TaskSet(tasks=[t for t in full.tasks if t is not right], constraints=full.constraints)

@@ -11,6 +11,12 @@ One tick solves
 and applies q ← q + Δq. There is no task gain: each solve tries to close the whole
 error, and the velocity limits are what bound the step (so ``dt`` must be the tick).
 
+A hard task holds only to first order: the step leaves a second-order residual
+(~1e-5 m for a 2 mm/tick carry). For the hard relative pose of :class:`FixedOffset` the
+step is followed by a Gauss–Newton projection, Δq_c = argmin ‖Δq_c‖ s.t. J_rel Δq_c =
+−e_rel within the remaining position and velocity bounds, which brings the residual to
+< 1e-9 m (tested).
+
 Tasks are compiled once per name into placo tasks and then *updated* each tick
 (targets, weights, priorities); nothing is rebuilt. A task that is absent from a tick's
 task set is switched off (weight 0) rather than removed.
@@ -31,10 +37,14 @@ import numpy as np
 
 from qp_bimanual.deps import require
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import (
     Constraint,
     EndEffectorPose,
+    EndEffectorVelocity,
+    FixedOffset,
+    HoldStill,
     JointPositionLimits,
     JointVelocityLimits,
     Posture,
@@ -42,10 +52,18 @@ from qp_bimanual.tasks import (
     SelfCollisionAvoidance,
     Task,
     TaskSet,
+    relative_pose_error,
 )
+from qp_bimanual.tasks.base import blend_weight
 
 # Weight given to hard tasks/constraints when the soft-only fallback problem is solved.
 FALLBACK_SOFT_WEIGHT = 1e3  # [cost] / [task unit]²
+# Hard relative pose: project until the residual is below this, at most this often.
+PROJECTION_TOLERANCE = 1e-10  # [m] / [rad]
+PROJECTION_ITERATIONS = 3
+# Slack kept from the position/velocity bounds by the projection, so that the safety
+# stage's verification (tolerance 1e-7 rad) never sees it as a violation.
+PROJECTION_BOUND_SLACK = 1e-9  # [rad]
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +98,10 @@ class _Compiled:
         self.configure("soft", tuple(0.0 for _ in self.weights) or (0.0,))
         self.active = False
 
+    def leaves(self) -> tuple[_Compiled, ...]:
+        """The placo tasks behind this compiled task (composites have several)."""
+        return (self,)
+
 
 class _CompiledPose(_Compiled):
     def update(self, spec: EndEffectorPose) -> None:
@@ -103,6 +125,65 @@ class _CompiledPosture(_Compiled):
             self.handle.set_joints(dict(zip(self.joint_names, map(float, spec.q_target))))
             self.q_target = np.array(spec.q_target, dtype=float)
         self.configure(spec.priority, (spec.weight,))
+
+
+class _CompiledVelocity(_Compiled):
+    """‖Δp_ee‖²: a position task whose target is the end effector's current position."""
+
+    def __init__(self, handle: object, spec: EndEffectorVelocity, frame: str, wrapper: object):
+        super().__init__(handle, spec)
+        self.frame, self.wrapper = frame, wrapper
+
+    def update(self, spec: EndEffectorVelocity) -> None:
+        if spec.weight > 0.0:  # the target only matters when the term is on
+            self.handle.target_world = self.wrapper.get_T_world_frame(self.frame)[:3, 3]
+        self.configure(spec.priority, (spec.weight,))
+
+
+class _CompiledFixedOffset(_Compiled):
+    """Relative frame task (right → left EE) plus one proxy-tracking frame task per EE.
+
+    The relative part has the spec's priority while fully engaged (``blend`` 1) and is
+    soft with blended weights during a switching ramp (a hard equality cannot fade).
+    """
+
+    def __init__(self, spec: FixedOffset, relative: _Compiled, proxies: tuple[_Compiled, ...]):
+        super().__init__(relative.handle, spec)
+        self.relative, self.proxies = relative, proxies
+
+    def leaves(self) -> tuple[_Compiled, ...]:
+        return (self.relative, *self.proxies)
+
+    @property
+    def enforced_hard(self) -> bool:
+        return self.relative.active and self.relative.priority in ("hard", "scaled")
+
+    def update(self, spec: FixedOffset) -> None:
+        for leaf in self.leaves():
+            leaf.active = True
+        a = spec.blend
+        self.relative.handle.T_a_b = spec.T_right_left
+        if a >= 1.0 and not spec.releasing and spec.priority in ("hard", "scaled"):
+            self.relative.configure(spec.priority, (1.0, 1.0))
+        else:
+            self.relative.configure(
+                "soft",
+                (
+                    blend_weight(spec.relative_position_weight, a, not spec.releasing),
+                    blend_weight(spec.relative_orientation_weight, a, not spec.releasing),
+                ),
+            )
+        weights = (a * spec.proxy_position_weight, a * spec.proxy_orientation_weight)
+        if a > 0.0:
+            for proxy, T_world_target in zip(self.proxies, spec.targets()):
+                proxy.handle.T_world_frame = T_world_target
+        for proxy in self.proxies:
+            proxy.configure("soft", weights)
+
+    def disable(self) -> None:
+        for leaf in self.leaves():
+            leaf.disable()
+        self.active = False
 
 
 class _CompiledSelfCollision(_Compiled):
@@ -137,6 +218,9 @@ class PlacoQPBackend:
         self._compiled: dict[str, _Compiled] = {}
         self._factories: dict[type, Callable[[Task | Constraint], _Compiled]] = {
             EndEffectorPose: self._make_pose,
+            HoldStill: self._make_pose,
+            EndEffectorVelocity: self._make_velocity,
+            FixedOffset: self._make_fixed_offset,
             Regularization: self._make_regularization,
             Posture: self._make_posture,
             SelfCollisionAvoidance: self._make_self_collision,
@@ -146,6 +230,28 @@ class PlacoQPBackend:
     def _make_pose(self, spec: EndEffectorPose) -> _Compiled:
         handle = self.solver.add_frame_task(self.robot.ee_frame(spec.side), spec.T_world_target)
         return _CompiledPose(handle, spec)
+
+    def _make_velocity(self, spec: EndEffectorVelocity) -> _Compiled:
+        frame = self.robot.ee_frame(spec.side)
+        T = self.robot.wrapper.get_T_world_frame(frame)
+        return _CompiledVelocity(
+            self.solver.add_position_task(frame, T[:3, 3]), spec, frame, self.robot.wrapper
+        )
+
+    def _make_fixed_offset(self, spec: FixedOffset) -> _Compiled:
+        right, left = self.robot.ee_frame(Side.RIGHT), self.robot.ee_frame(Side.LEFT)
+        relative = _Compiled(
+            self.solver.add_relative_frame_task(right, left, spec.T_right_left), spec
+        )
+        relative.name = f"{spec.name}_relative"
+        proxies = []
+        for side, T_world_target in zip(SIDES, spec.targets()):
+            proxy = _Compiled(
+                self.solver.add_frame_task(self.robot.ee_frame(side), T_world_target), spec
+            )
+            proxy.name = f"{spec.name}_{side.label}_proxy"
+            proxies.append(proxy)
+        return _CompiledFixedOffset(spec, relative, tuple(proxies))
 
     def _make_regularization(self, spec: Regularization) -> _Compiled:
         return _CompiledRegularization(self.solver.add_regularization_task(spec.weight), spec)
@@ -231,6 +337,9 @@ class PlacoQPBackend:
         q_start_full = self.robot.wrapper.state.q.copy()  # the binding returns a view
         q, error = self._try_solve(q_start_full)
         if q is not None:
+            for compiled in self._compiled.values():
+                if isinstance(compiled, _CompiledFixedOffset) and compiled.enforced_hard:
+                    q = self._project_relative(compiled, q_start_full)
             return QPResult(q, "ok")
         softened = self._soften()
         try:
@@ -243,13 +352,39 @@ class PlacoQPBackend:
             q_start_full[self.robot.q_index].copy(), "hold", f"{error}; fallback: {error2}"
         )
 
+    def _project_relative(
+        self, compiled: _CompiledFixedOffset, q_start_full: np.ndarray
+    ) -> np.ndarray:
+        """Gauss–Newton projection of the solver output onto the hard relative pose
+        T_r_l (see the module docstring); returns the controlled q, model updated."""
+        robot, wrapper = self.robot, self.robot.wrapper
+        right, left = robot.ee_frame(Side.RIGHT), robot.ee_frame(Side.LEFT)
+        T_right_left = compiled.relative.handle.T_a_b
+        q_start = q_start_full[robot.q_index]
+        step = robot.v_max * self.dt
+        lower = np.maximum(robot.q_lower, q_start - step) + PROJECTION_BOUND_SLACK
+        upper = np.minimum(robot.q_upper, q_start + step) - PROJECTION_BOUND_SLACK
+        q_full = wrapper.state.q.copy()
+        for _ in range(PROJECTION_ITERATIONS):
+            wrapper.update_kinematics()
+            e, J = relative_pose_jacobian(wrapper, right, left, T_right_left, robot.v_index)
+            if np.abs(e).max() < PROJECTION_TOLERANCE:
+                break
+            q = q_full[robot.q_index]
+            dq = bounded_min_norm_step(J, -e, lower - q, upper - q)
+            q_full[robot.q_index] = q + dq
+            wrapper.state.q = q_full
+        wrapper.update_kinematics()
+        return q_full[robot.q_index]
+
     def _soften(self) -> list[tuple[_Compiled, str, tuple[float, ...]]]:
         saved = []
         for compiled in self._compiled.values():
-            if compiled.active and compiled.priority in ("hard", "scaled"):
-                saved.append((compiled, compiled.priority, compiled.weights))
-                n = max(len(compiled.weights), 1)
-                compiled.configure("soft", (FALLBACK_SOFT_WEIGHT,) * n)
+            for leaf in compiled.leaves():
+                if leaf.active and leaf.priority in ("hard", "scaled"):
+                    saved.append((leaf, leaf.priority, leaf.weights))
+                    n = max(len(leaf.weights), 1)
+                    leaf.configure("soft", (FALLBACK_SOFT_WEIGHT,) * n)
         return saved
 
     @staticmethod
@@ -260,3 +395,56 @@ class PlacoQPBackend:
     def dump_status(self) -> None:
         """Print placo's per-task error table (debugging aid)."""
         self.solver.dump_status()
+
+
+def _skew(v: np.ndarray) -> np.ndarray:
+    """[v]×, so that [v]× w = v × w."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
+
+
+def relative_pose_jacobian(
+    wrapper: object, frame_a: str, frame_b: str, T_a_b: np.ndarray, v_index: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Error e (6,) of :func:`relative_pose_error` and its Jacobian J (6, n) w.r.t. the
+    controlled joints, from the frames' world-aligned Jacobians J = [J_v; J_ω]:
+
+        ∂e_p/∂q = J_v,b − J_v,a + [R_a t_ab]× J_ω,a,     ∂e_o/∂q ≈ J_ω,b − J_ω,a
+
+    (the orientation row is exact at e_o = 0, which is where it is used). Needs the
+    model's kinematics up to date.
+    """
+    T_a = wrapper.get_T_world_frame(frame_a)
+    T_b = wrapper.get_T_world_frame(frame_b)
+    J_a = wrapper.frame_jacobian(frame_a, "local_world_aligned")[:, v_index]
+    J_b = wrapper.frame_jacobian(frame_b, "local_world_aligned")[:, v_index]
+    r = T_a[:3, :3] @ T_a_b[:3, 3]
+    J = np.empty_like(J_a)
+    J[:3] = J_b[:3] - J_a[:3] + _skew(r) @ J_a[3:]
+    J[3:] = J_b[3:] - J_a[3:]
+    return relative_pose_error(T_a, T_b, T_a_b), J
+
+
+def bounded_min_norm_step(
+    J: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, damping: float = 1e-12
+) -> np.ndarray:
+    """Smallest Δq with J Δq = r and lower ≤ Δq ≤ upper (active-set on the bounds).
+
+    Joints whose least-norm step would leave their bounds are clamped and the rest of
+    ``r`` is taken by the free joints; ``damping`` regularises J Jᵀ. If the bounds make
+    ``r`` unreachable the result is the clamped best effort.
+    """
+    n = J.shape[1]
+    free = np.ones(n, dtype=bool)
+    dq = np.zeros(n)
+    for _ in range(n):
+        Jf = J[:, free]
+        rest = r - J[:, ~free] @ dq[~free]
+        dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping * np.eye(len(r)), rest)
+        out = free & ((dq < lower) | (dq > upper))
+        if not out.any():
+            break
+        dq[out] = np.minimum(np.maximum(dq[out], lower[out]), upper[out])
+        free &= ~out
+        if not free.any():
+            break
+    return np.minimum(np.maximum(dq, lower), upper)

@@ -1,0 +1,162 @@
+"""Fixed offset (SPEC 6.1): both end effectors hold one rigid object.
+
+The object is represented by a proxy frame F_t built each tick from the two goal
+positions (right ``r``, left ``l``):
+
+    c_t = ½ (p[G_r] + p[G_l]),   ŷ = n(p[G_l] − p[G_r]),   x̂ = n(ŷ × [0, 0, 1]ᵀ),   ẑ = x̂ × ŷ
+
+At activation time f the task latches, from the *current end-effector poses* EE_f,
+
+    T_F_ee = F_f⁻¹ · EE_f  (per side)     and     T_r_l = EE_f,r⁻¹ · EE_f,l,
+
+so that it starts with zero error. Then every tick it asks for
+
+* the relative pose EE_r⁻¹ EE_l = T_r_l (SPEC χf2 and the relative part of χf3; the
+  ``priority`` of this part is ``hard`` or ``soft``), and
+* each end effector at F_t · T_F_ee (tracking of the proxy frame: χf1 and χf3).
+
+When the end effectors sit on their goals at activation (the mimicry default tracks
+them to ~0.01 mm), F_f⁻¹ EE_f places them at (0, ∓½ d_f, 0) in F, which is SPEC χf1
+exactly; latching the actual poses keeps the zero-error start when they do not.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from qp_bimanual.geometry import pose_inverse, rotation_log
+from qp_bimanual.hands import Side
+from qp_bimanual.tasks.base import Task, check_weight
+
+# ŷ closer than this to ±z (|ŷ × z| below sin 0.57°) is degenerate: keep the previous x̂.
+DEGENERATE_SIN = 1e-2
+# Goals closer than this have no direction at all: keep the previous frame.
+MIN_GOAL_DISTANCE = 1e-6  # [m]
+_Z = np.array([0.0, 0.0, 1.0])
+
+
+def proxy_frame(
+    p_right: np.ndarray, p_left: np.ndarray, R_prev: np.ndarray | None = None
+) -> np.ndarray:
+    """T_world_F (4x4) of the object proxy from the two goal positions [m].
+
+    Degenerate cases: if ŷ is (nearly) parallel to z, x̂ is the previous frame's x̂
+    made orthogonal to ŷ (world x if there is no previous frame); if the goals coincide,
+    the previous rotation is kept (identity if none).
+    """
+    T = np.eye(4)
+    T[:3, 3] = 0.5 * (p_right + p_left)
+    d = p_left - p_right
+    norm = math.sqrt(float(d @ d))
+    if norm < MIN_GOAL_DISTANCE:
+        T[:3, :3] = np.eye(3) if R_prev is None else R_prev
+        return T
+    y = d / norm
+    x = np.cross(y, _Z)
+    x_norm = math.sqrt(float(x @ x))
+    if x_norm < DEGENERATE_SIN:
+        x_ref = np.array([1.0, 0.0, 0.0]) if R_prev is None else R_prev[:, 0]
+        x = x_ref - (x_ref @ y) * y
+        x_norm = math.sqrt(float(x @ x))
+        if x_norm < DEGENERATE_SIN:  # previous x̂ along ŷ too (a 90° flip): any normal
+            x = np.cross(y, np.array([0.0, 1.0, 0.0]) if abs(y[1]) < 0.9 else _Z)
+            x_norm = math.sqrt(float(x @ x))
+    x = x / x_norm
+    T[:3, 0] = x
+    T[:3, 1] = y
+    T[:3, 2] = np.cross(x, y)
+    return T
+
+
+def relative_pose_error(
+    T_world_a: np.ndarray, T_world_b: np.ndarray, T_a_b: np.ndarray
+) -> np.ndarray:
+    """Error (6,) of the relative pose of b w.r.t. a against ``T_a_b``, in world axes:
+
+        e_p = p_b − p_a − R_a t_ab          [m]
+        e_o = log(R_b (R_a R_ab)ᵀ)           [rad]
+
+    Zero iff T_world_a⁻¹ T_world_b = T_a_b.
+    """
+    R_a = T_world_a[:3, :3]
+    e_p = T_world_b[:3, 3] - T_world_a[:3, 3] - R_a @ T_a_b[:3, 3]
+    e_o = rotation_log(T_world_b[:3, :3] @ (R_a @ T_a_b[:3, :3]).T)
+    return np.concatenate([e_p, e_o])
+
+
+@dataclass(eq=False)
+class FixedOffset(Task):
+    """Keep the end effectors' relative pose fixed while they follow the object proxy.
+
+    ``priority`` applies to the relative-pose part (``hard``: an equality of the QP;
+    ``soft``/``scaled``: weighted with ``relative_*_weight``). The proxy tracking is
+    always soft.
+
+    Attributes:
+        relative_position_weight: [cost] / [m]² (soft/scaled only; SPEC χf2: 1000)
+        relative_orientation_weight: [cost] / [rad]² (soft/scaled only)
+        proxy_position_weight: [cost] / [m]², per end effector
+        proxy_orientation_weight: [cost] / [rad]², per end effector
+        blend: switching blend α ∈ [0, 1]: the proxy weights are scaled by α, the
+            relative weights follow :func:`~qp_bimanual.tasks.base.blend_weight`; a
+            hard relative part is enforced at α = 1 while engaged and is soft while
+            ramping (an equality cannot fade).
+        releasing: True while the mode is being switched off.
+    Latched state (set by :meth:`latch`): ``T_right_left``, ``T_proxy_ee`` (2, 4, 4),
+    ``distance`` d_f [m]; per tick (set by :meth:`track`): ``T_world_proxy``.
+    """
+
+    priority: str = "hard"
+    relative_position_weight: float = 1000.0
+    relative_orientation_weight: float = 1000.0
+    proxy_position_weight: float = 1.0
+    proxy_orientation_weight: float = 1.0
+    blend: float = 1.0
+    releasing: bool = False
+    T_right_left: np.ndarray = field(default_factory=lambda: np.eye(4))
+    T_proxy_ee: np.ndarray = field(default_factory=lambda: np.tile(np.eye(4), (2, 1, 1)))
+    T_world_proxy: np.ndarray = field(default_factory=lambda: np.eye(4))
+    distance: float = 0.0
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for name in (
+            "relative_position_weight",
+            "relative_orientation_weight",
+            "proxy_position_weight",
+            "proxy_orientation_weight",
+            "blend",
+        ):
+            check_weight(getattr(self, name), name, self.name)
+
+    def latch(self, T_world_goal: np.ndarray, T_world_ee: np.ndarray) -> None:
+        """Capture F_f (from the goals) and the end effectors' offsets (activation)."""
+        self.T_world_proxy = proxy_frame(
+            T_world_goal[Side.RIGHT, :3, 3], T_world_goal[Side.LEFT, :3, 3]
+        )
+        T_proxy_world = pose_inverse(self.T_world_proxy)
+        self.T_proxy_ee = np.stack(
+            [T_proxy_world @ T_world_ee[side] for side in (Side.LEFT, Side.RIGHT)]
+        )
+        self.T_right_left = pose_inverse(T_world_ee[Side.RIGHT]) @ T_world_ee[Side.LEFT]
+        self.distance = float(np.linalg.norm(self.T_right_left[:3, 3]))
+
+    def track(self, T_world_goal: np.ndarray) -> None:
+        """Update F_t from this tick's goals (degenerate ŷ ∥ z keeps the previous x̂)."""
+        self.T_world_proxy = proxy_frame(
+            T_world_goal[Side.RIGHT, :3, 3],
+            T_world_goal[Side.LEFT, :3, 3],
+            self.T_world_proxy[:3, :3],
+        )
+
+    def targets(self) -> np.ndarray:
+        """(2, 4, 4) end-effector targets F_t · T_F_ee, row ``Side``."""
+        return self.T_world_proxy @ self.T_proxy_ee
+
+    def relative_error(self, T_world_ee: np.ndarray) -> np.ndarray:
+        """(6,) error of EE_r⁻¹ EE_l against the latched T_r_l (see
+        :func:`relative_pose_error`)."""
+        return relative_pose_error(T_world_ee[Side.RIGHT], T_world_ee[Side.LEFT], self.T_right_left)
