@@ -30,28 +30,31 @@ BLOCK_TICKS = 500  # configurations take turns in blocks of this many ticks (the
 # of a block runs with cold caches: keep that well under 1 % of the ticks, or it is the p99)
 
 
-# Actions benchmarked on the default robot (one per assistance mode; the left-hand
-# variants are the same code with the sides swapped).
-MODE_ACTIONS: tuple[str, ...] = (
-    "fixed_offset",
-    "right_hand_fixed",
-    "self_handover",
-    "right_hand_seeking",
+# (action, fixed-offset priority) benchmarked on the default robot: one per assistance
+# mode (the left-hand variants are the same code with the sides swapped), and the hard
+# fixed-offset variant beside the default soft one.
+MODE_ACTIONS: tuple[tuple[str, str | None], ...] = (
+    ("fixed_offset", None),
+    ("fixed_offset", "hard"),
+    ("right_hand_fixed", None),
+    ("self_handover", None),
+    ("right_hand_seeking", None),
 )
 
 
-def _configurations(robots: list[str] | None) -> list[tuple[str, bool, str]]:
+def _configurations(robots: list[str] | None) -> list[tuple[str, bool, str, str | None]]:
+    """(robot, self-collision, action, fixed-offset priority override) to benchmark."""
     from qp_bimanual.robot import DEFAULT_ROBOT, available_robots, load_description
 
     names = robots or [DEFAULT_ROBOT, *[r for r in available_robots() if r != DEFAULT_ROBOT]]
-    configs: list[tuple[str, bool, str]] = []
+    configs: list[tuple[str, bool, str, str | None]] = []
     for name in names:
         description = load_description(name)
         if description.self_collision.pairs:
-            configs.append((name, True, NULL_LABEL))
+            configs.append((name, True, NULL_LABEL, None))
             if name == DEFAULT_ROBOT:
-                configs += [(name, True, action) for action in MODE_ACTIONS]
-        configs.append((name, False, NULL_LABEL))
+                configs += [(name, True, action, prio) for action, prio in MODE_ACTIONS]
+        configs.append((name, False, NULL_LABEL, None))
     return configs
 
 
@@ -59,17 +62,28 @@ class _Bench:
     """One configuration: its own robot model, controller and copy of the motion."""
 
     def __init__(
-        self, robot_name: str, self_collision: bool, action: str, total_ticks: int, seed: int
+        self,
+        robot_name: str,
+        self_collision: bool,
+        action: str,
+        fixed_offset_priority: str | None,
+        total_ticks: int,
+        seed: int,
     ) -> None:
         from qp_bimanual.controller import ControllerConfig, SharedController
         from qp_bimanual.input.sources import ScriptedBimanualSource
+        from qp_bimanual.policy import AssistanceConfig
         from qp_bimanual.robot import load_robot
 
         self.robot = load_robot(robot_name)
         self.self_collision = self_collision
         self.action = action
+        assistance = AssistanceConfig()
+        if fixed_offset_priority is not None:
+            assistance = AssistanceConfig(fixed_offset_priority=fixed_offset_priority)
+        self.variant = "" if fixed_offset_priority is None else f" ({fixed_offset_priority})"
         self.controller = SharedController(
-            self.robot, ControllerConfig(self_collision=self_collision)
+            self.robot, ControllerConfig(self_collision=self_collision, assistance=assistance)
         )
         dt = self.controller.config.dt
         source = ScriptedBimanualSource(duration=total_ticks * dt, seed=seed)
@@ -100,7 +114,7 @@ class _Bench:
         stats = self.controller.stats
         return {
             "robot": self.robot.name,
-            "action": self.action,
+            "action": self.action + self.variant,
             "dof": self.robot.n_joints,
             "self_collision": self.self_collision,
             "pairs": len(self.robot.description.self_collision.pairs) if self.self_collision else 0,
@@ -126,7 +140,8 @@ def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int
     """
     total = ticks + WARMUP_TICKS
     benches = [
-        _Bench(name, sc, action, total, seed) for name, sc, action in _configurations(robots)
+        _Bench(name, sc, action, prio, total, seed)
+        for name, sc, action, prio in _configurations(robots)
     ]
     gc.collect()
     for start in range(0, total, BLOCK_TICKS):

@@ -77,6 +77,11 @@ def matrix_to_quat(R: np.ndarray) -> np.ndarray:
     return q / np.linalg.norm(q)
 
 
+def cross3(a: list[float], b: list[float]) -> list[float]:
+    """a × b for 3-vectors as Python floats (np.cross costs ~20 µs a call)."""
+    return [a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]]
+
+
 def rotation_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector ω (rad) with exp([ω]×) = R, ‖ω‖ ∈ [0, π]."""
     cos_angle = max(-1.0, min(1.0, 0.5 * (R[0, 0] + R[1, 1] + R[2, 2] - 1.0)))

@@ -289,7 +289,8 @@ HEALTH_KEYS: tuple[str, ...] = (
 def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | None = None) -> dict:
     """Run the experiments (all, or ``modes``). Returns ``{"robot", "seed", "dt_s",
     "simulated_operator", "modes": {mode: {"on": {metric: value, ...}, "off": {...},
-    ["on_off_ratio": r,] "targets": {metric: {"limit", "unit", "value", "met"}}}}}``."""
+    ["on_hard": {...} (fixed_offset, hard relative pose),] ["on_off_ratio": r,]
+    "targets": {metric: {"limit", "unit", "value", "met"}}}}}``."""
     unknown = set(modes or ()) - set(MODE_NAMES)
     if unknown:
         raise ConfigError(f"unknown experiments {sorted(unknown)}; known: {list(MODE_NAMES)}")
@@ -312,21 +313,32 @@ def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | N
         make_script, metric = experiments[name]
         script = make_script()
         entry: dict = {}
-        for state, flags in (("on", AssistanceFlags.only(name)), ("off", AssistanceFlags.none())):
-            commands = run_script(robot, script, AssistanceConfig(enabled=flags))
+        runs = [
+            ("on", AssistanceConfig(enabled=AssistanceFlags.only(name))),
+            ("off", AssistanceConfig(enabled=AssistanceFlags.none())),
+        ]
+        if name == "fixed_offset":  # the default is soft; show the hard variant too
+            only = AssistanceFlags.only(name)
+            runs.append(("on_hard", AssistanceConfig(enabled=only, fixed_offset_priority="hard")))
+        for state, assistance in runs:
+            commands = run_script(robot, script, assistance)
             entry[state] = {**metric(commands, script), **_health(commands)}
         if name == "seeking":
             on, off = entry["on"]["seeking_error_mean_mm"], entry["off"]["seeking_error_mean_mm"]
             entry["on_off_ratio"] = on / off
         entry["targets"] = {}
         for target in TARGETS[name]:
-            value = float(entry.get(target.metric, entry["on"].get(target.metric)))
-            entry["targets"][target.metric] = {
-                "limit": target.limit,
-                "unit": target.unit,
-                "value": value,
-                "met": bool(target.met(value)),
-            }
+            for state in ("on", "on_hard"):
+                if state not in entry:
+                    continue
+                value = float(entry.get(target.metric, entry[state].get(target.metric)))
+                key = target.metric if state == "on" else f"{target.metric} (hard)"
+                entry["targets"][key] = {
+                    "limit": target.limit,
+                    "unit": target.unit,
+                    "value": value,
+                    "met": bool(target.met(value)),
+                }
         results[name] = entry
     return {
         "robot": robot.name,
@@ -347,21 +359,31 @@ def format_table(results: dict) -> str:
     lines = [
         f"assistance modes ON vs OFF: robot {results['robot']}, simulated operator, "
         f"seed {results['seed']}",
-        f"{'mode':<14} {'metric':<36} {'ON':>10} {'OFF':>10}  target",
+        f"{'mode':<14} {'metric':<42} {'ON':>10} {'OFF':>10}  target",
     ]
     for name, entry in results["modes"].items():
         rows = [(m, entry["on"][m], entry["off"][m]) for m in entry["on"] if m not in HEALTH_KEYS]
         if "on_off_ratio" in entry:
             rows.append(("on_off_ratio", entry["on_off_ratio"], math.nan))
+        if "on_hard" in entry:
+            rows += [
+                (f"{m} (hard)", entry["on_hard"][m], math.nan)
+                for m in entry["on_hard"]
+                if m not in HEALTH_KEYS
+            ]
         for metric, on, off in rows:
             target = entry["targets"].get(metric)
             mark = ""
             if target is not None:
                 op = "<" if metric == "on_off_ratio" else "<="
                 verdict = "ok" if target["met"] else "MISSED"
-                mark = f"{op} {target['limit']:g} {target['unit']}: {verdict}"
+                unit = f" {target['unit']}" if target["unit"] else ""
+                mark = f"{op} {target['limit']:g}{unit}: {verdict}"
             off_text = "" if math.isnan(off) else f"{off:10.3f}"
-            lines.append(f"{name:<14} {metric:<36} {on:>10.3f} {off_text:>10}  {mark}")
-        health = ", ".join(f"{k} {entry['on'][k]}/{entry['off'][k]}" for k in HEALTH_KEYS)
-        lines.append(f"{'':<14} ON/OFF {health}")
+            lines.append(f"{name:<14} {metric:<42} {on:>10.3f} {off_text:>10}  {mark}")
+        states = [s for s in ("on", "on_hard", "off") if s in entry]
+        health = ", ".join(
+            f"{k} " + "/".join(str(entry[s][k]) for s in states) for k in HEALTH_KEYS
+        )
+        lines.append(f"{'':<14} {'/'.join(states).upper()} {health}")
     return "\n".join(lines)

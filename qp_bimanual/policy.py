@@ -122,7 +122,7 @@ class AssistanceConfig:
 
     enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
     switch_time: float = 0.3  # [s]
-    fixed_offset_priority: str = "hard"
+    fixed_offset_priority: str = "soft"
     fixed_offset_relative_weight: float = 1000.0
     fixed_offset_proxy_weight: float = 1.0
     hold_weight: float = 50.0

@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qp_bimanual.geometry import pose_inverse, rotation_log
+from qp_bimanual.geometry import cross3, pose_inverse, rotation_log
 from qp_bimanual.hands import Side
 from qp_bimanual.tasks.base import Task, check_weight
 
@@ -35,7 +35,6 @@ from qp_bimanual.tasks.base import Task, check_weight
 DEGENERATE_SIN = 1e-2
 # Goals closer than this have no direction at all: keep the previous frame.
 MIN_GOAL_DISTANCE = 1e-6  # [m]
-_Z = np.array([0.0, 0.0, 1.0])
 
 
 def proxy_frame(
@@ -45,30 +44,39 @@ def proxy_frame(
 
     Degenerate cases: if ŷ is (nearly) parallel to z, x̂ is the previous frame's x̂
     made orthogonal to ŷ (world x if there is no previous frame); if the goals coincide,
-    the previous rotation is kept (identity if none).
+    the previous rotation is kept (identity if none). Plain floats: this runs every tick.
     """
-    T = np.eye(4)
-    T[:3, 3] = 0.5 * (p_right + p_left)
-    d = p_left - p_right
-    norm = math.sqrt(float(d @ d))
+    r, left = p_right.tolist(), p_left.tolist()
+    c = [0.5 * (r[i] + left[i]) for i in range(3)]
+    d = [left[i] - r[i] for i in range(3)]
+    norm = math.sqrt(d[0] * d[0] + d[1] * d[1] + d[2] * d[2])
     if norm < MIN_GOAL_DISTANCE:
-        T[:3, :3] = np.eye(3) if R_prev is None else R_prev
+        T = np.eye(4)
+        T[:3, 3] = c
+        if R_prev is not None:
+            T[:3, :3] = R_prev
         return T
-    y = d / norm
-    x = np.cross(y, _Z)
-    x_norm = math.sqrt(float(x @ x))
+    y = [v / norm for v in d]
+    x = [y[1], -y[0], 0.0]  # ŷ × [0, 0, 1]
+    x_norm = math.hypot(x[0], x[1])
     if x_norm < DEGENERATE_SIN:
-        x_ref = np.array([1.0, 0.0, 0.0]) if R_prev is None else R_prev[:, 0]
-        x = x_ref - (x_ref @ y) * y
-        x_norm = math.sqrt(float(x @ x))
-        if x_norm < DEGENERATE_SIN:  # previous x̂ along ŷ too (a 90° flip): any normal
-            x = np.cross(y, np.array([0.0, 1.0, 0.0]) if abs(y[1]) < 0.9 else _Z)
-            x_norm = math.sqrt(float(x @ x))
-    x = x / x_norm
-    T[:3, 0] = x
-    T[:3, 1] = y
-    T[:3, 2] = np.cross(x, y)
-    return T
+        x_ref = [1.0, 0.0, 0.0] if R_prev is None else R_prev[:, 0].tolist()
+        dot = x_ref[0] * y[0] + x_ref[1] * y[1] + x_ref[2] * y[2]
+        x = [x_ref[i] - dot * y[i] for i in range(3)]
+        x_norm = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+        if x_norm < DEGENERATE_SIN:  # the previous x̂ lies along ŷ too: any normal will do
+            x = cross3(y, [0.0, 1.0, 0.0] if abs(y[1]) < 0.9 else [0.0, 0.0, 1.0])
+            x_norm = math.sqrt(x[0] * x[0] + x[1] * x[1] + x[2] * x[2])
+    x = [v / x_norm for v in x]
+    z = cross3(x, y)
+    return np.array(
+        [
+            [x[0], y[0], z[0], c[0]],
+            [x[1], y[1], z[1], c[1]],
+            [x[2], y[2], z[2], c[2]],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+    )
 
 
 def relative_pose_error(

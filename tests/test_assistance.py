@@ -152,13 +152,16 @@ def mode_results() -> dict:
 
 @pytest.mark.parametrize("mode", MODE_NAMES)
 def test_each_mode_meets_its_target(mode_results, mode) -> None:
-    """`qp-bimanual modes`: every mode meets its target ON, clearly beats OFF, and no run
-    has QP failures, limit or velocity violations (simulated operator, seed 0)."""
+    """`qp-bimanual modes`: every mode meets its targets ON (fixed offset: soft and hard),
+    clearly beats OFF, and no run has QP failures, limit or velocity violations
+    (simulated operator, seed 0)."""
     entry = mode_results["modes"][mode]
+    assert len(entry["targets"]) >= len(TARGETS[mode])
+    for key, target in entry["targets"].items():
+        assert target["met"], (mode, key, target)
     for target in TARGETS[mode]:
-        assert entry["targets"][target.metric]["met"], (mode, entry)
         if target.metric in entry["off"]:
             assert entry["off"][target.metric] > 5 * entry["on"][target.metric]
-    for state in ("on", "off"):
+    for state in [s for s in ("on", "on_hard", "off") if s in entry]:
         for key in ("qp_failures", "limit_violations", "velocity_violations"):
             assert entry[state][key] == 0, (mode, state, key)

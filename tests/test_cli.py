@@ -100,6 +100,7 @@ def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
     assert [(r["robot"], r["self_collision"], r["action"]) for r in results] == [
         ("qpb-torso", True, "null"),
         ("qpb-torso", True, "fixed_offset"),
+        ("qpb-torso", True, "fixed_offset (hard)"),
         ("qpb-torso", True, "right_hand_fixed"),
         ("qpb-torso", True, "self_handover"),
         ("qpb-torso", True, "right_hand_seeking"),

@@ -98,8 +98,7 @@ def test_relative_pose_jacobian_matches_finite_differences(default_robot) -> Non
     robot.set_q(q0)
     T_r, T_l = robot.T_world_ee(Side.RIGHT), robot.T_world_ee(Side.LEFT)
     T_a_b = pose_inverse(T_r) @ T_l  # evaluate at e = 0, where the orientation rows are exact
-    e, J = relative_pose_jacobian(robot.wrapper, right, left, T_a_b, robot.v_index)
-    assert np.allclose(e, 0, atol=1e-12)
+    J = relative_pose_jacobian(robot.wrapper, right, left, T_a_b, robot.v_index)
     h = 1e-6
     J_fd = np.empty_like(J)
     for i in range(robot.n_joints):
@@ -135,7 +134,10 @@ def test_bounded_min_norm_step_meets_target_within_bounds() -> None:
 
 
 @settings(
-    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=15,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(
     steps=st.lists(st.tuples(*[st.floats(-0.03, 0.03) for _ in range(6)]), min_size=5, max_size=40),

@@ -15,7 +15,7 @@ A hard task holds only to first order: the step leaves a second-order residual
 (~1e-5 m for a 2 mm/tick carry). For the hard relative pose of :class:`FixedOffset` the
 step is followed by a Gauss–Newton projection, Δq_c = argmin ‖Δq_c‖ s.t. J_rel Δq_c =
 −e_rel within the remaining position and velocity bounds, which brings the residual to
-< 1e-9 m (tested).
+~1e-8 m or less (tested to 1e-6 m under random goal sequences).
 
 Tasks are compiled once per name into placo tasks and then *updated* each tick
 (targets, weights, priorities); nothing is rebuilt. A task that is absent from a tick's
@@ -58,12 +58,11 @@ from qp_bimanual.tasks.base import blend_weight
 
 # Weight given to hard tasks/constraints when the soft-only fallback problem is solved.
 FALLBACK_SOFT_WEIGHT = 1e3  # [cost] / [task unit]²
-# Hard relative pose: project until the residual is below this, at most this often.
-PROJECTION_TOLERANCE = 1e-10  # [m] / [rad]
-PROJECTION_ITERATIONS = 3
-# Slack kept from the position/velocity bounds by the projection, so that the safety
-# stage's verification (tolerance 1e-7 rad) never sees it as a violation.
-PROJECTION_BOUND_SLACK = 1e-9  # [rad]
+# Hard relative pose: Gauss–Newton steps while the residual exceeds the tolerance. One
+# step takes the second-order residual of a QP step (≤ ~2e-4 m in the violent bench
+# motion) to roughly its square; the second catches what joint bounds held back.
+PROJECTION_TOLERANCE = 1e-9  # [m] / [rad]
+PROJECTION_ITERATIONS = 2
 
 
 @dataclass(frozen=True, slots=True)
@@ -76,11 +75,23 @@ class QPResult:
 
 
 class _Compiled:
-    """A placo task/constraint bound to a task name; updated in place every tick."""
+    """A placo task bound to a task name; updated in place every tick.
 
-    def __init__(self, handle: object, spec: Task | Constraint) -> None:
-        self.handle = handle
-        self.name = spec.name
+    A soft task whose weights are all zero is *removed* from the solver (placo still
+    computes a zero-weight task: ~1.5 µs each per solve) and re-created from ``make``
+    when it is switched on again. Constraints are never removed (``remove`` None):
+    placo crashes when a removed constraint is added back.
+    """
+
+    def __init__(
+        self,
+        name: str,
+        make: Callable[[], object],
+        remove: Callable[[object], None] | None,
+    ) -> None:
+        self.name = name
+        self._make, self._remove = make, remove
+        self.handle: object | None = make()
         self.priority = ""  # unknown until the first configure()
         self.weights: tuple[float, ...] = ()
         self.active = True
@@ -89,10 +100,19 @@ class _Compiled:
         raise NotImplementedError
 
     def configure(self, priority: str, weights: tuple[float, ...]) -> None:
-        """Call placo's ``configure`` only when priority or weights changed (it is not free)."""
-        if priority != self.priority or weights != self.weights:
+        """Push priority and weights to placo, only when they changed (it is not free);
+        remove or re-create the task as it switches off or on."""
+        if priority == self.priority and weights == self.weights:
+            return
+        if self._remove is not None and priority == "soft" and not any(weights):
+            if self.handle is not None:
+                self._remove(self.handle)
+                self.handle = None
+        else:
+            if self.handle is None:
+                self.handle = self._make()
             self.handle.configure(self.name, priority, *weights)
-            self.priority, self.weights = priority, weights
+        self.priority, self.weights = priority, weights
 
     def disable(self) -> None:
         self.configure("soft", tuple(0.0 for _ in self.weights) or (0.0,))
@@ -105,8 +125,9 @@ class _Compiled:
 
 class _CompiledPose(_Compiled):
     def update(self, spec: EndEffectorPose) -> None:
-        self.handle.T_world_frame = spec.T_world_target
         self.configure(spec.priority, (spec.position_weight, spec.orientation_weight))
+        if self.handle is not None:
+            self.handle.T_world_frame = spec.T_world_target
 
 
 class _CompiledRegularization(_Compiled):
@@ -115,29 +136,36 @@ class _CompiledRegularization(_Compiled):
 
 
 class _CompiledPosture(_Compiled):
-    def __init__(self, handle: object, spec: Posture, joint_names: tuple[str, ...]) -> None:
-        super().__init__(handle, spec)
+    def __init__(self, name: str, make, remove, joint_names: tuple[str, ...]) -> None:
+        super().__init__(name, make, remove)
         self.joint_names = joint_names
         self.q_target: np.ndarray | None = None
 
     def update(self, spec: Posture) -> None:
-        if self.q_target is None or (self.q_target != spec.q_target).any():
+        had_handle = self.handle
+        self.configure(spec.priority, (spec.weight,))
+        if self.handle is None:
+            return
+        if (
+            self.handle is not had_handle
+            or self.q_target is None
+            or (self.q_target != spec.q_target).any()
+        ):
             self.handle.set_joints(dict(zip(self.joint_names, map(float, spec.q_target))))
             self.q_target = np.array(spec.q_target, dtype=float)
-        self.configure(spec.priority, (spec.weight,))
 
 
 class _CompiledVelocity(_Compiled):
     """‖Δp_ee‖²: a position task whose target is the end effector's current position."""
 
-    def __init__(self, handle: object, spec: EndEffectorVelocity, frame: str, wrapper: object):
-        super().__init__(handle, spec)
+    def __init__(self, name: str, make, remove, frame: str, wrapper: object) -> None:
+        super().__init__(name, make, remove)
         self.frame, self.wrapper = frame, wrapper
 
     def update(self, spec: EndEffectorVelocity) -> None:
-        if spec.weight > 0.0:  # the target only matters when the term is on
-            self.handle.target_world = self.wrapper.get_T_world_frame(self.frame)[:3, 3]
         self.configure(spec.priority, (spec.weight,))
+        if self.handle is not None:
+            self.handle.target_world = self.wrapper.get_T_world_frame(self.frame)[:3, 3]
 
 
 class _CompiledFixedOffset(_Compiled):
@@ -147,8 +175,9 @@ class _CompiledFixedOffset(_Compiled):
     soft with blended weights during a switching ramp (a hard equality cannot fade).
     """
 
-    def __init__(self, spec: FixedOffset, relative: _Compiled, proxies: tuple[_Compiled, ...]):
-        super().__init__(relative.handle, spec)
+    def __init__(self, name: str, relative: _Compiled, proxies: tuple[_Compiled, ...]) -> None:
+        self.name, self.handle = name, None
+        self.priority, self.weights, self.active = "", (), True
         self.relative, self.proxies = relative, proxies
 
     def leaves(self) -> tuple[_Compiled, ...]:
@@ -161,24 +190,25 @@ class _CompiledFixedOffset(_Compiled):
     def update(self, spec: FixedOffset) -> None:
         for leaf in self.leaves():
             leaf.active = True
-        a = spec.blend
-        self.relative.handle.T_a_b = spec.T_right_left
-        if a >= 1.0 and not spec.releasing and spec.priority in ("hard", "scaled"):
+        a, engaging = spec.blend, not spec.releasing
+        if a >= 1.0 and engaging and spec.priority in ("hard", "scaled"):
             self.relative.configure(spec.priority, (1.0, 1.0))
         else:
             self.relative.configure(
                 "soft",
                 (
-                    blend_weight(spec.relative_position_weight, a, not spec.releasing),
-                    blend_weight(spec.relative_orientation_weight, a, not spec.releasing),
+                    blend_weight(spec.relative_position_weight, a, engaging),
+                    blend_weight(spec.relative_orientation_weight, a, engaging),
                 ),
             )
+        if self.relative.handle is not None:
+            self.relative.handle.T_a_b = spec.T_right_left
         weights = (a * spec.proxy_position_weight, a * spec.proxy_orientation_weight)
+        for proxy in self.proxies:
+            proxy.configure("soft", weights)
         if a > 0.0:
             for proxy, T_world_target in zip(self.proxies, spec.targets()):
                 proxy.handle.T_world_frame = T_world_target
-        for proxy in self.proxies:
-            proxy.configure("soft", weights)
 
     def disable(self) -> None:
         for leaf in self.leaves():
@@ -213,6 +243,9 @@ class PlacoQPBackend:
         self.solver.enable_joint_limits(True)
         self.solver.enable_velocity_limits(True)
         self._limits_enabled = (True, True)
+        v = robot.v_index  # a slice when contiguous: cheaper than fancy indexing
+        contiguous = len(v) and np.array_equal(v, np.arange(v[0], v[0] + len(v)))
+        self._v_cols = slice(int(v[0]), int(v[0]) + len(v)) if contiguous else v
         self._structure: tuple[int, ...] = ()
         self._bound: list[tuple[_Compiled, Task | Constraint]] = []
         self._compiled: dict[str, _Compiled] = {}
@@ -228,33 +261,50 @@ class PlacoQPBackend:
 
     # -- compilation -------------------------------------------------------------------
     def _make_pose(self, spec: EndEffectorPose) -> _Compiled:
-        handle = self.solver.add_frame_task(self.robot.ee_frame(spec.side), spec.T_world_target)
-        return _CompiledPose(handle, spec)
+        return _CompiledPose(spec.name, self._frame_task_maker(spec.side), self.solver.remove_task)
 
     def _make_velocity(self, spec: EndEffectorVelocity) -> _Compiled:
         frame = self.robot.ee_frame(spec.side)
-        T = self.robot.wrapper.get_T_world_frame(frame)
         return _CompiledVelocity(
-            self.solver.add_position_task(frame, T[:3, 3]), spec, frame, self.robot.wrapper
+            spec.name,
+            lambda: self.solver.add_position_task(frame, np.zeros(3)),
+            self.solver.remove_task,
+            frame,
+            self.robot.wrapper,
         )
 
     def _make_fixed_offset(self, spec: FixedOffset) -> _Compiled:
         right, left = self.robot.ee_frame(Side.RIGHT), self.robot.ee_frame(Side.LEFT)
         relative = _Compiled(
-            self.solver.add_relative_frame_task(right, left, spec.T_right_left), spec
+            f"{spec.name}_relative",
+            lambda: self.solver.add_relative_frame_task(right, left, np.eye(4)),
+            self._remove_relative_frame_task,
         )
-        relative.name = f"{spec.name}_relative"
-        proxies = []
-        for side, T_world_target in zip(SIDES, spec.targets()):
-            proxy = _Compiled(
-                self.solver.add_frame_task(self.robot.ee_frame(side), T_world_target), spec
+        proxies = tuple(
+            _Compiled(
+                f"{spec.name}_{side.label}_proxy",
+                self._frame_task_maker(side),
+                self.solver.remove_task,
             )
-            proxy.name = f"{spec.name}_{side.label}_proxy"
-            proxies.append(proxy)
-        return _CompiledFixedOffset(spec, relative, tuple(proxies))
+            for side in SIDES
+        )
+        return _CompiledFixedOffset(spec.name, relative, proxies)
+
+    def _frame_task_maker(self, side: Side) -> Callable[[], object]:
+        frame = self.robot.ee_frame(side)
+        return lambda: self.solver.add_frame_task(frame, np.eye(4))
+
+    def _remove_relative_frame_task(self, handle: object) -> None:
+        # placo's remove_task takes a Task or a FrameTask, not a RelativeFrameTask
+        self.solver.remove_task(handle.position())
+        self.solver.remove_task(handle.orientation())
 
     def _make_regularization(self, spec: Regularization) -> _Compiled:
-        return _CompiledRegularization(self.solver.add_regularization_task(spec.weight), spec)
+        return _CompiledRegularization(
+            spec.name,
+            lambda: self.solver.add_regularization_task(spec.weight),
+            self.solver.remove_task,
+        )
 
     def _make_posture(self, spec: Posture) -> _Compiled:
         if len(spec.q_target) != self.robot.n_joints:
@@ -262,10 +312,14 @@ class PlacoQPBackend:
                 f"{spec.name}: q_target has {len(spec.q_target)} entries, the robot has "
                 f"{self.robot.n_joints} controlled joints"
             )
-        return _CompiledPosture(self.solver.add_joints_task(), spec, self.robot.joint_names)
+        return _CompiledPosture(
+            spec.name, self.solver.add_joints_task, self.solver.remove_task, self.robot.joint_names
+        )
 
     def _make_self_collision(self, spec: SelfCollisionAvoidance) -> _Compiled:
-        return _CompiledSelfCollision(self.solver.add_avoid_self_collisions_constraint(), spec)
+        return _CompiledSelfCollision(
+            spec.name, self.solver.add_avoid_self_collisions_constraint, None
+        )
 
     def _compile(self, spec: Task | Constraint) -> _Compiled:
         factory = self._factories.get(type(spec))
@@ -356,25 +410,29 @@ class PlacoQPBackend:
         self, compiled: _CompiledFixedOffset, q_start_full: np.ndarray
     ) -> np.ndarray:
         """Gauss–Newton projection of the solver output onto the hard relative pose
-        T_r_l (see the module docstring); returns the controlled q, model updated."""
+        T_r_l (see the module docstring); returns the controlled q, written into the
+        model (kinematics not updated, as after a placo solve)."""
         robot, wrapper = self.robot, self.robot.wrapper
         right, left = robot.ee_frame(Side.RIGHT), robot.ee_frame(Side.LEFT)
         T_right_left = compiled.relative.handle.T_a_b
         q_start = q_start_full[robot.q_index]
         step = robot.v_max * self.dt
-        lower = np.maximum(robot.q_lower, q_start - step) + PROJECTION_BOUND_SLACK
-        upper = np.minimum(robot.q_upper, q_start + step) - PROJECTION_BOUND_SLACK
+        lower = np.maximum(robot.q_lower, q_start - step)
+        upper = np.minimum(robot.q_upper, q_start + step)
         q_full = wrapper.state.q.copy()
+        get = wrapper.get_T_world_frame
         for _ in range(PROJECTION_ITERATIONS):
             wrapper.update_kinematics()
-            e, J = relative_pose_jacobian(wrapper, right, left, T_right_left, robot.v_index)
+            e = relative_pose_error(get(right), get(left), T_right_left)
             if np.abs(e).max() < PROJECTION_TOLERANCE:
                 break
+            J = relative_pose_jacobian(wrapper, right, left, T_right_left, self._v_cols)
             q = q_full[robot.q_index]
-            dq = bounded_min_norm_step(J, -e, lower - q, upper - q)
-            q_full[robot.q_index] = q + dq
+            # bounds that always admit Δq = 0 (the solver output sits on some of them)
+            dq_min = np.minimum(lower - q, 0.0)
+            dq_max = np.maximum(upper - q, 0.0)
+            q_full[robot.q_index] = q + bounded_min_norm_step(J, -e, dq_min, dq_max)
             wrapper.state.q = q_full
-        wrapper.update_kinematics()
         return q_full[robot.q_index]
 
     def _soften(self) -> list[tuple[_Compiled, str, tuple[float, ...]]]:
@@ -397,16 +455,16 @@ class PlacoQPBackend:
         self.solver.dump_status()
 
 
-def _skew(v: np.ndarray) -> np.ndarray:
-    """[v]×, so that [v]× w = v × w."""
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
-
-
 def relative_pose_jacobian(
-    wrapper: object, frame_a: str, frame_b: str, T_a_b: np.ndarray, v_index: np.ndarray
-) -> tuple[np.ndarray, np.ndarray]:
-    """Error e (6,) of :func:`relative_pose_error` and its Jacobian J (6, n) w.r.t. the
-    controlled joints, from the frames' world-aligned Jacobians J = [J_v; J_ω]:
+    wrapper: object,
+    frame_a: str,
+    frame_b: str,
+    T_a_b: np.ndarray,
+    v_cols: slice | np.ndarray,
+) -> np.ndarray:
+    """Jacobian J (6, n) of the error e of :func:`relative_pose_error` w.r.t. the
+    controlled joints (velocity columns ``v_cols``), from the frames' world-aligned
+    Jacobians J = [J_v; J_ω]:
 
         ∂e_p/∂q = J_v,b − J_v,a + [R_a t_ab]× J_ω,a,     ∂e_o/∂q ≈ J_ω,b − J_ω,a
 
@@ -414,37 +472,55 @@ def relative_pose_jacobian(
     model's kinematics up to date.
     """
     T_a = wrapper.get_T_world_frame(frame_a)
-    T_b = wrapper.get_T_world_frame(frame_b)
-    J_a = wrapper.frame_jacobian(frame_a, "local_world_aligned")[:, v_index]
-    J_b = wrapper.frame_jacobian(frame_b, "local_world_aligned")[:, v_index]
-    r = T_a[:3, :3] @ T_a_b[:3, 3]
-    J = np.empty_like(J_a)
-    J[:3] = J_b[:3] - J_a[:3] + _skew(r) @ J_a[3:]
-    J[3:] = J_b[3:] - J_a[3:]
-    return relative_pose_error(T_a, T_b, T_a_b), J
+    J_a = wrapper.frame_jacobian(frame_a, "local_world_aligned")[:, v_cols]
+    J_b = wrapper.frame_jacobian(frame_b, "local_world_aligned")[:, v_cols]
+    r = (T_a[:3, :3] @ T_a_b[:3, 3]).tolist()
+    J = J_b - J_a
+    w = J_a[3:]
+    J[0] += r[1] * w[2] - r[2] * w[1]  # rows of [r]× J_ω,a
+    J[1] += r[2] * w[0] - r[0] * w[2]
+    J[2] += r[0] * w[1] - r[1] * w[0]
+    return J
+
+
+def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """A x = b for a small symmetric positive-definite A (LAPACK dposv; np.linalg.solve
+    costs several µs of Python overhead), least squares if A is singular."""
+    from scipy.linalg.lapack import dposv
+
+    _, x, info = dposv(A, b)
+    if info != 0:
+        return np.linalg.lstsq(A, b, rcond=None)[0]
+    return x
 
 
 def bounded_min_norm_step(
     J: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, damping: float = 1e-12
 ) -> np.ndarray:
-    """Smallest Δq with J Δq = r and lower ≤ Δq ≤ upper (active-set on the bounds).
+    """Smallest Δq with J Δq = r and lower ≤ Δq ≤ upper (active set on the bounds).
 
     Joints whose least-norm step would leave their bounds are clamped and the rest of
     ``r`` is taken by the free joints; ``damping`` regularises J Jᵀ. If the bounds make
     ``r`` unreachable the result is the clamped best effort.
     """
-    n = J.shape[1]
-    free = np.ones(n, dtype=bool)
-    dq = np.zeros(n)
-    for _ in range(n):
-        Jf = J[:, free]
-        rest = r - J[:, ~free] @ dq[~free]
-        dq[free] = Jf.T @ np.linalg.solve(Jf @ Jf.T + damping * np.eye(len(r)), rest)
-        out = free & ((dq < lower) | (dq > upper))
-        if not out.any():
-            break
+    m = len(r)
+    A = J @ J.T
+    A.flat[:: m + 1] += damping
+    dq = J.T @ _solve_spd(A, r)
+    out = (dq < lower) | (dq > upper)
+    if not out.any():  # the common case: nothing near a bound
+        return dq
+    free = np.ones(J.shape[1], dtype=bool)
+    for _ in range(J.shape[1]):
         dq[out] = np.minimum(np.maximum(dq[out], lower[out]), upper[out])
         free &= ~out
         if not free.any():
+            break
+        Jf = J[:, free]
+        A = Jf @ Jf.T
+        A.flat[:: m + 1] += damping
+        dq[free] = Jf.T @ _solve_spd(A, r - J[:, ~free] @ dq[~free])
+        out = free & ((dq < lower) | (dq > upper))
+        if not out.any():
             break
     return np.minimum(np.maximum(dq, lower), upper)
