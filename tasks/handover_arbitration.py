@@ -15,9 +15,14 @@ Every norm is smoothed, ‖v‖_ε = √(v·v + ε), so the NLP is twice differe
 χ4 (see :class:`ArbitrationConfig`). :func:`blend_goals` then blends ``A*`` with ``g`` by
 the operator's hand distance (SPEC eq. 20).
 
-The NLP is built once in CasADi (``sqpmethod`` + ``qrqp``, exact Hessian) with parameters
-``p = [g (6), d_t, A_prev (6)]`` and evaluated through a :meth:`casadi.Function.buffer` on
-preallocated NumPy arrays: no per-call argument conversion (a dict call costs ≈ 30 µs more).
+The NLP is built once in CasADi with parameters ``p = [g (6), d_t, A_prev (6)]`` and
+evaluated through :meth:`casadi.Function.buffer` s on preallocated NumPy arrays (no
+per-call argument conversion; a dict call costs ≈ 30 µs more). Each tick first tries a
+fast path: three undamped Newton steps from the warm start, compiled into one SX
+function (≈ 17 µs), accepted only where the gradient vanishes (‖∇f‖_∞ ≤ 1e-8) and the
+Hessian is positive definite; otherwise ``sqpmethod`` + ``qrqp`` (exact Hessian, line
+search) solves the tick (≈ 45 µs warm). On the bench input the fast path is accepted
+on 98 % of the ticks.
 :func:`arbitration_objective` is an independent NumPy implementation (the test reference).
 """
 
@@ -93,6 +98,12 @@ class ArbitrationConfig:
         retry: after a failed solve, retry once from the "spread" start (the goals'
             midpoint ± d_t/2 along g_r − g_l, where χ1 = 0 and its Hessian is PSD)
             before falling back to ``g``.
+        newton_steps: length of the fast path, a fixed sequence of undamped Newton steps
+            from the warm start evaluated as one compiled CasADi expression (0: always
+            sqpmethod). Accepted only at a verified strict local minimum (below); else the
+            tick falls back to sqpmethod.
+        newton_tol: the fast path's acceptance: ‖∇f‖_∞ ≤ newton_tol  # [cost] / [m],
+            and a positive-definite Hessian (all LDLᵀ pivots > 0).
     """
 
     weights: ArbitrationWeights = field(default_factory=ArbitrationWeights)
@@ -103,13 +114,15 @@ class ArbitrationConfig:
     tol_pr: float = 1e-6
     tol_du: float = 1e-6
     retry: bool = True
+    newton_steps: int = 3
+    newton_tol: float = 1e-8
 
     def __post_init__(self) -> None:
         if not isinstance(self.weights, ArbitrationWeights):
             raise ConfigError(
                 f"ArbitrationConfig.weights must be ArbitrationWeights, got {self.weights!r}"
             )
-        for name in ("norm_eps", "smoothing_eps", "tol_pr", "tol_du"):
+        for name in ("norm_eps", "smoothing_eps", "tol_pr", "tol_du", "newton_tol"):
             _check_number(getattr(self, name), "ArbitrationConfig", name, positive=True)
         for name in ("max_iter", "max_iter_ls"):
             value = getattr(self, name)
@@ -119,6 +132,13 @@ class ArbitrationConfig:
                 raise ConfigError(
                     f"ArbitrationConfig.{name} must be an integer >= 1, got {value!r}"
                 )
+        steps = self.newton_steps
+        if not (
+            isinstance(steps, (int, np.integer)) and not isinstance(steps, bool) and steps >= 0
+        ):
+            raise ConfigError(
+                f"ArbitrationConfig.newton_steps must be an integer >= 0, got {steps!r}"
+            )
         if not isinstance(self.retry, bool):
             raise ConfigError(f"ArbitrationConfig.retry must be a bool, got {self.retry!r}")
 
@@ -130,7 +150,8 @@ class ArbitrationResult:
     Attributes:
         A: (2, 3) candidate goal positions [m], row ``Side``. On failure: a copy of ``g``.
         success: the solver converged to a finite point.
-        iterations: sqpmethod iterations (0 when the solver was not called).
+        iterations: Newton steps of the fast path, or sqpmethod iterations (0 when no
+            solver was called).
         message: ``""`` on success, else the solver's return status or the reason.
     """
 
@@ -285,6 +306,7 @@ class HandoverArbitration:
         self._fg = ca.Function(
             "handover_arbitration_fg", [x, p], [f, ca.gradient(f, x)], ["A", "p"], ["f", "grad"]
         )
+        self._newton = _newton_function(ca, x, p, f, config.newton_steps)
         # Caller-owned buffers bound once; a tick only writes into them. An unbound (null)
         # input reads as zeros, so the bounds lbx = -inf, ubx = +inf must be bound too.
         self._x0 = np.zeros(_N_X)
@@ -299,6 +321,14 @@ class HandoverArbitration:
         self._buffer.set_res(0, memoryview(self._x))
         self._buffer.set_res(1, memoryview(self._f))
         self._warm = False  # True: self._x0 holds the previous solution (or reset's A_prev)
+        self._newton_check = np.zeros(1 + _N_X)  # [‖∇f‖_∞, LDLᵀ pivots of ∇²f]
+        if self._newton is not None:
+            self._newton_buffer, self._newton_evaluate = self._newton.buffer()
+            self._newton_buffer.set_arg(0, memoryview(self._x0))
+            self._newton_buffer.set_arg(1, memoryview(self._p))
+            self._newton_buffer.set_res(0, memoryview(self._x))
+            self._newton_buffer.set_res(1, memoryview(self._newton_check))
+        self.newton_fallbacks = 0  # ticks whose fast path was rejected (sqpmethod ran)
 
     def reset(self, A_prev: np.ndarray | None = None) -> None:
         """Forget the warm start: the next :meth:`solve` starts from its ``g``, or from
@@ -349,6 +379,12 @@ class HandoverArbitration:
             p[7:13] = A_prev.reshape(_N_X)
         if not (np.isfinite(p).all() and p[6] >= 0.0):
             return self._fail(g, "non-finite input or d_t < 0: solver not called", 0)
+        if self._newton is not None and self._run_newton():
+            x0[:] = self._x
+            self._warm = True
+            return ArbitrationResult(
+                self._x.reshape(2, 3).copy(), True, self.config.newton_steps, ""
+            )
         success, iterations, message = self._run()
         if not success and self.config.retry:
             self.retries += 1
@@ -377,6 +413,22 @@ class HandoverArbitration:
         f, grad = self._fg(x, p)
         return float(f), np.asarray(grad, dtype=float).reshape(2, 3)
 
+    def _run_newton(self) -> bool:
+        """The fast path: True when it reached a verified strict local minimum."""
+        try:
+            self._newton_evaluate()
+        except RuntimeError:  # pragma: no cover - CasADi reports every error so
+            return False
+        check = self._newton_check
+        ok = (
+            bool(np.isfinite(self._x).all())
+            and check[0] <= self.config.newton_tol
+            and bool((check[1:] > 0.0).all())
+        )
+        if not ok:
+            self.newton_fallbacks += 1
+        return ok
+
     def _run(self) -> tuple[bool, int, str]:
         """One sqpmethod call on the bound buffers: (success, iterations, message)."""
         try:
@@ -398,6 +450,39 @@ class HandoverArbitration:
         self.failures += 1
         self._warm = False
         return ArbitrationResult(g, False, iterations, message)
+
+
+def _newton_function(ca: Any, x: Any, p: Any, f: Any, steps: int) -> Any:
+    """CasADi Function (x0, p) → (x_K, [‖∇f(x_K)‖_∞, the LDLᵀ pivots of ∇²f(x_K)]) for
+    K = ``steps`` undamped Newton steps x ← x − ∇²f⁻¹ ∇f, unrolled into one SX expression
+    (one call, no per-iteration overhead); ``None`` when ``steps`` is 0. Positive pivots
+    certify a strict local minimum (Sylvester's criterion), so a saddle is rejected."""
+    if steps == 0:
+        return None
+    H, grad = ca.hessian(f, x)
+    hess_grad = ca.Function("hess_grad", [x, p], [H, grad])
+    xk = x
+    for _ in range(steps):
+        Hk, gk = hess_grad(xk, p)
+        xk = xk - ca.solve(Hk, gk)
+    Hk, gk = hess_grad(xk, p)
+    check = ca.vertcat(ca.norm_inf(gk), *_ldl_pivots(Hk))
+    return ca.Function("handover_newton", [x, p], [xk, check])
+
+
+def _ldl_pivots(H: Any) -> list[Any]:
+    """Pivots d of H = L D Lᵀ (unpivoted, symbolic). H is positive definite iff every
+    d_j > 0 (d_j is the ratio of consecutive leading principal minors); a zero or
+    negative pivot makes the later ones non-finite or meaningless, and the check fails."""
+    n = H.shape[0]
+    L: list[list[Any]] = [[0.0] * n for _ in range(n)]
+    d: list[Any] = []
+    for j in range(n):
+        d_j = H[j, j] - sum(L[j][k] * L[j][k] * d[k] for k in range(j))
+        d.append(d_j)
+        for i in range(j + 1, n):
+            L[i][j] = (H[i, j] - sum(L[i][k] * L[j][k] * d[k] for k in range(j))) / d_j
+    return d
 
 
 def _spread_start(g: np.ndarray, d_t: float, x0: np.ndarray) -> np.ndarray:

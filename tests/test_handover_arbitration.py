@@ -112,10 +112,12 @@ def test_objective_terms_by_hand() -> None:
 # --- solver ----------------------------------------------------------------------------
 
 
+@pytest.mark.parametrize("newton_steps", [3, 0])
 @pytest.mark.parametrize("smoothing_eps", [1e-4, 1.0])
-def test_solution_matches_scipy_reference(smoothing_eps: float) -> None:
-    """Over 50 seeded realistic inputs the solution equals SciPy's BFGS minimum to 1e-5 m."""
-    config = ArbitrationConfig(smoothing_eps=smoothing_eps)
+def test_solution_matches_scipy_reference(smoothing_eps: float, newton_steps: int) -> None:
+    """Over 50 seeded realistic inputs the solution equals SciPy's BFGS minimum to 1e-5 m,
+    with the Newton fast path (and its sqpmethod fallback) and with sqpmethod alone."""
+    config = ArbitrationConfig(smoothing_eps=smoothing_eps, newton_steps=newton_steps)
     arbitration = HandoverArbitration(config)
     rng = np.random.default_rng(2)
     worst = 0.0
@@ -143,9 +145,11 @@ def test_result_shape_and_types() -> None:
     assert arbitration.solve(g, 0.1).success
 
 
-def test_warm_start_slowly_moving_inputs() -> None:
-    """Slowly moving inputs: ≤ 2 iterations a tick and a smooth, non-jumping output."""
-    arbitration = HandoverArbitration()
+@pytest.mark.parametrize("newton_steps", [3, 0])
+def test_warm_start_slowly_moving_inputs(newton_steps: int) -> None:
+    """Slowly moving inputs: the Newton fast path always succeeds (or, alone, sqpmethod
+    takes ≤ 2 iterations a tick) and the output is smooth, without jumps."""
+    arbitration = HandoverArbitration(ArbitrationConfig(newton_steps=newton_steps))
     ticks = 300
     t = np.arange(ticks) * 0.01  # [s] 100 Hz
     centre = np.stack([0.4 + 0.05 * np.sin(t), 0.02 * np.sin(2 * t), np.ones(ticks)], axis=1)
@@ -159,7 +163,10 @@ def test_warm_start_slowly_moving_inputs() -> None:
         result = arbitration.solve(g[k], d_t[k])
         assert result.success, result.message
         A[k], iterations[k] = result.A, result.iterations
-    assert iterations[1:].max() <= 2
+    if newton_steps:
+        assert arbitration.newton_fallbacks == 0
+    else:
+        assert iterations[1:].max() <= 2
     step = np.linalg.norm(np.diff(A, axis=0), axis=2)  # [m] per tick and hand
     goal_step = np.linalg.norm(np.diff(g, axis=0), axis=2)
     assert step.max() <= 2.5 * goal_step.max()  # the first tick only pulls partly toward A*
@@ -270,7 +277,7 @@ def test_bad_numeric_input_falls_back_to_g(bad: dict) -> None:
 
 def test_forced_solver_failure_falls_back_and_resets_warm_start() -> None:
     """max_iter = 1 from a far warm start fails: A = g, counted, next tick starts from g."""
-    arbitration = HandoverArbitration(ArbitrationConfig(max_iter=1))
+    arbitration = HandoverArbitration(ArbitrationConfig(max_iter=1, newton_steps=0))
     g = np.array([[0.4, 0.1, 1.0], [0.4, -0.1, 1.0]])
     arbitration.reset(g + 0.5)
     result = arbitration.solve(g, 0.05)
@@ -289,7 +296,7 @@ def test_forced_solver_failure_falls_back_and_resets_warm_start() -> None:
 def test_retry_rescues_a_failed_first_attempt() -> None:
     """A first attempt that fails (max_iter = 1, far start) is retried from the spread start."""
     g = np.array([[0.4, 0.1, 1.0], [0.4, -0.1, 1.0]])
-    config = ArbitrationConfig(max_iter=1)
+    config = ArbitrationConfig(max_iter=1, newton_steps=0)
     no_retry = HandoverArbitration(dataclasses.replace(config, retry=False))
     no_retry.reset(g + 0.5)
     assert not no_retry.solve(g, 0.2, A_prev=g).success
@@ -304,7 +311,7 @@ def test_retry_rescues_a_failed_first_attempt() -> None:
 
 def test_casadi_exception_and_non_finite_output_fall_back() -> None:
     """A CasADi exception or a non-finite solver output gives A = g and counts a failure."""
-    arbitration = HandoverArbitration(ArbitrationConfig(retry=False))
+    arbitration = HandoverArbitration(ArbitrationConfig(retry=False, newton_steps=0))
     g = np.array([[0.4, 0.1, 1.0], [0.4, -0.1, 1.0]])
     evaluate = arbitration._evaluate
 
@@ -440,3 +447,19 @@ def test_defaults_are_the_spec_weights() -> None:
     """The default weights are SPEC 6.3b's ω = (12, 1, 0.5, 5)."""
     w = ArbitrationConfig().weights
     assert (w.distance, w.goal, w.balance, w.smoothness) == (12.0, 1.0, 0.5, 5.0)
+
+
+def test_newton_fast_path_rejects_a_saddle_and_falls_back() -> None:
+    """A Newton end point that is not a strict minimum (here: started on the symmetric
+    saddle where both hands sit on the same point) is rejected; sqpmethod then finds the
+    SciPy minimum."""
+    config = ArbitrationConfig()
+    arbitration = HandoverArbitration(config)
+    g = np.array([[0.4, 0.05, 1.0], [0.4, -0.05, 1.0]])
+    centre = np.tile(g.mean(axis=0), (2, 1))
+    arbitration.reset(centre)
+    result = arbitration.solve(g, 0.3, A_prev=g)
+    assert result.success
+    reference = scipy_reference(g, 0.3, g, config, x0=g)
+    assert np.abs(result.A - reference).max() < 1e-5
+    assert arbitration.newton_fallbacks == 1
