@@ -39,6 +39,13 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument("--dt", type=float, default=0.01, help="control tick in s (default 0.01)")
     p.add_argument("--scale", type=float, default=None, help="motion scale (default: robot record)")
+    p.add_argument(
+        "--assist",
+        choices=("off", "labels"),
+        default="off",
+        help="assistance modes: off (plain mimicry) or driven by the input's ground-truth "
+        "action labels (oracle)",
+    )
 
 
 def _add_output_options(p: argparse.ArgumentParser) -> None:
@@ -98,6 +105,7 @@ def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int
             realtime=realtime and not args.headless,
             duration=getattr(args, "duration", None),
             progress=args.progress,
+            oracle_actions=args.assist == "labels",
         )
     finally:
         if recorder is not None:

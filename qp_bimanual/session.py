@@ -6,11 +6,12 @@ from __future__ import annotations
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 from typing import Protocol
 
 import numpy as np
 
+from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.command import TIMED_STAGES, Command
 from qp_bimanual.controller import LoopStats, SharedController
 from qp_bimanual.hands import SIDES, HandSource
@@ -41,6 +42,8 @@ class RunSummary:
     tick_us: dict[str, float]
     stage_us: dict[str, dict[str, float]]
     self_collision: bool
+    mode_ticks: dict[str, int] = field(default_factory=dict)  # engaged mode -> ticks
+    arbitration_failures: int = 0
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -62,6 +65,12 @@ class RunSummary:
             f"{self.velocity_violations}, QP failures {self.qp_failures} "
             f"(soft fallback {self.soft_fallbacks}, hold {self.holds})"
         )
+        if self.mode_ticks:
+            modes = ", ".join(f"{mode} {n}" for mode, n in self.mode_ticks.items())
+            lines.append(
+                f"assistance (ticks engaged): {modes}; "
+                f"handover arbitration failures {self.arbitration_failures}"
+            )
         lines.append(
             f"tick: median {self.tick_us['median']:.1f} us, p99 {self.tick_us['p99']:.1f} us"
         )
@@ -90,13 +99,15 @@ def run_session(
     realtime: bool = False,
     duration: float | None = None,
     progress: bool = False,
+    oracle_actions: bool = False,
 ) -> RunSummary:
     """Tick the controller over ``source`` from its start to its end (or ``duration`` s).
 
     Ticks are at t₀ + k·dt; each tick takes the newest sample of the source (zero-order
     hold). ``realtime`` paces ticks to the wall clock (for a live viewer); otherwise the
     loop runs as fast as it can. Tracking errors are taken over ticks where the arm is
-    engaged and its sample valid.
+    engaged and its sample valid. ``oracle_actions``: the assistance mode follows the
+    input's ground-truth labels (``frame.label``; unlabelled samples are ``null``).
     """
     dt = controller.config.dt
     t0 = source.start_time
@@ -108,6 +119,7 @@ def run_session(
     pos_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
     ori_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
     stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
+    mode_ticks: dict[str, int] = {}
     iterator = range(n_ticks)
     if progress:
         from tqdm import tqdm
@@ -121,7 +133,8 @@ def run_session(
             if delay > 0:
                 time.sleep(delay)
         frame = source.frame_at(t)
-        command = controller.step(frame, t)
+        action = (frame.label or NULL_LABEL) if oracle_actions else NULL_LABEL
+        command = controller.step(frame, t, action)
         d = command.diagnostics
         for s in SIDES:
             if command.engaged[s] and frame.valid[s]:
@@ -129,6 +142,8 @@ def run_session(
                 ori_err[s.label].append(float(d.orientation_error_rad[s]))
         for key, value in d.timing_us.items():
             stage[key].append(value)
+        if d.mode is not None:
+            mode_ticks[d.mode] = mode_ticks.get(d.mode, 0) + 1
         for sink in sinks:
             sink.write(command)
     after = controller.stats
@@ -148,4 +163,6 @@ def run_session(
         tick_us=_median_p99(stage["tick"]),
         stage_us={k: _median_p99(v) for k, v in stage.items()},
         self_collision=controller.self_collision is not None,
+        mode_ticks=mode_ticks,
+        arbitration_failures=after.arbitration_failures - stats_before.arbitration_failures,
     )

@@ -111,3 +111,24 @@ def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
         assert {"retarget", "policy", "qp", "safety", "tick"} <= set(r["stages_us"])
         assert ("self_collision" in r["stages_us"]) == r["self_collision"]
         assert ("arbitration" in r["stages_us"]) == (r["action"] == "self_handover")
+
+
+def test_demo_with_oracle_labels_engages_the_modes(capsys) -> None:
+    """`demo --assist labels` engages the scripted motion's modes, within limits."""
+    args = ["demo", "--headless", "--assist", "labels", "--duration", "20", "--json", "-"]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert set(summary["mode_ticks"]) == {"seek_right", "self_handover", "fixed_offset"}
+    assert summary["limit_violations"] == summary["velocity_violations"] == 0
+    assert summary["qp_failures"] == summary["arbitration_failures"] == 0
+
+
+def test_modes_json_reports_on_and_off(capsys) -> None:
+    """`modes --json -` prints ON and OFF metrics with targets; exit 0 when all are met."""
+    assert main(["modes", "--modes", "hold_still", "--json", "-"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert results["simulated_operator"] is True
+    entry = results["modes"]["hold_still"]
+    assert entry["on"]["held_ee_drift_mm"] <= 2.0 < entry["off"]["held_ee_drift_mm"]
+    assert entry["targets"]["held_ee_drift_mm"]["met"] is True
+    assert main(["modes", "--modes", "juggling"]) == 2  # unknown experiment: clear error
