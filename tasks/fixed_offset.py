@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qp_bimanual.geometry import cross3, pose_inverse, rotation_log
-from qp_bimanual.hands import Side
+from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.tasks.base import Task, check_weight
 
 # ŷ closer than this to ±z (|ŷ × z| below sin 0.57°) is degenerate: keep the previous x̂.
@@ -117,7 +117,7 @@ class FixedOffset(Task):
     ``distance`` d_f [m]; per tick (set by :meth:`track`): ``T_world_proxy``.
     """
 
-    priority: str = "hard"
+    priority: str = "soft"
     relative_position_weight: float = 1000.0
     relative_orientation_weight: float = 1000.0
     proxy_position_weight: float = 1.0
@@ -146,9 +146,7 @@ class FixedOffset(Task):
             T_world_goal[Side.RIGHT, :3, 3], T_world_goal[Side.LEFT, :3, 3]
         )
         T_proxy_world = pose_inverse(self.T_world_proxy)
-        self.T_proxy_ee = np.stack(
-            [T_proxy_world @ T_world_ee[side] for side in (Side.LEFT, Side.RIGHT)]
-        )
+        self.T_proxy_ee = np.stack([T_proxy_world @ T_world_ee[side] for side in SIDES])
         self.T_right_left = pose_inverse(T_world_ee[Side.RIGHT]) @ T_world_ee[Side.LEFT]
         self.distance = float(np.linalg.norm(self.T_right_left[:3, 3]))
 

@@ -18,8 +18,9 @@ step is followed by a Gauss–Newton projection, Δq_c = argmin ‖Δq_c‖ s.t.
 ~1e-8 m or less (tested to 1e-6 m under random goal sequences).
 
 Tasks are compiled once per name into placo tasks and then *updated* each tick
-(targets, weights, priorities); nothing is rebuilt. A task that is absent from a tick's
-task set is switched off (weight 0) rather than removed.
+(targets, weights, priorities); nothing is rebuilt per tick. A soft task at zero weight
+(a mode that is off, or a task absent from the tick's set) is taken out of the solver,
+which would still compute it, and re-created the next time it is switched on.
 
 Failure policy (a control loop must never crash nor emit an unsafe command):
 ``ok`` → on a solver failure retry with every hard task and constraint made soft
@@ -136,7 +137,13 @@ class _CompiledRegularization(_Compiled):
 
 
 class _CompiledPosture(_Compiled):
-    def __init__(self, name: str, make, remove, joint_names: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        name: str,
+        make: Callable[[], object],
+        remove: Callable[[object], None],
+        joint_names: tuple[str, ...],
+    ) -> None:
         super().__init__(name, make, remove)
         self.joint_names = joint_names
         self.q_target: np.ndarray | None = None
@@ -158,7 +165,14 @@ class _CompiledPosture(_Compiled):
 class _CompiledVelocity(_Compiled):
     """‖Δp_ee‖²: a position task whose target is the end effector's current position."""
 
-    def __init__(self, name: str, make, remove, frame: str, wrapper: object) -> None:
+    def __init__(
+        self,
+        name: str,
+        make: Callable[[], object],
+        remove: Callable[[object], None],
+        frame: str,
+        wrapper: object,
+    ) -> None:
         super().__init__(name, make, remove)
         self.frame, self.wrapper = frame, wrapper
 
