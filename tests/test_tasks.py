@@ -123,12 +123,14 @@ def test_bounded_min_norm_step_meets_target_within_bounds() -> None:
     rng = np.random.default_rng(3)
     J, r = rng.normal(size=(6, 15)), rng.normal(size=6) * 1e-3
     wide = np.full(15, 1.0)
-    dq = bounded_min_norm_step(J, r, -wide, wide)
+    dq, clamped = bounded_min_norm_step(J, r, -wide, wide)
+    assert not clamped
     assert np.allclose(J @ dq, r, atol=1e-12)
     assert np.allclose(dq, np.linalg.pinv(J) @ r, atol=1e-12)
     tight = np.abs(dq) * 0.5
     tight[6:] = 1.0  # joints 0-5 clamped at half their free step
-    dq2 = bounded_min_norm_step(J, r, -tight, tight)
+    dq2, clamped = bounded_min_norm_step(J, r, -tight, tight)
+    assert clamped
     assert np.all(np.abs(dq2) <= tight + 1e-15)
     assert np.allclose(J @ dq2, r, atol=1e-10)
 

@@ -59,10 +59,11 @@ from qp_bimanual.tasks.base import blend_weight
 
 # Weight given to hard tasks/constraints when the soft-only fallback problem is solved.
 FALLBACK_SOFT_WEIGHT = 1e3  # [cost] / [task unit]²
-# Hard relative pose: Gauss–Newton steps while the residual exceeds the tolerance. One
+# Hard relative pose: a Gauss–Newton step when the residual exceeds the tolerance. One
 # step takes the second-order residual of a QP step (≤ ~2e-4 m in the violent bench
-# motion) to roughly its square; the second catches what joint bounds held back.
-PROJECTION_TOLERANCE = 1e-9  # [m] / [rad]
+# motion) to roughly its square; a second one runs only if joint bounds held the first
+# one back.
+PROJECTION_TOLERANCE = 1e-7  # [m] / [rad], 10x below what the hard variant promises
 PROJECTION_ITERATIONS = 2
 
 
@@ -445,8 +446,11 @@ class PlacoQPBackend:
             # bounds that always admit Δq = 0 (the solver output sits on some of them)
             dq_min = np.minimum(lower - q, 0.0)
             dq_max = np.maximum(upper - q, 0.0)
-            q_full[robot.q_index] = q + bounded_min_norm_step(J, -e, dq_min, dq_max)
+            dq, clamped = bounded_min_norm_step(J, -e, dq_min, dq_max)
+            q_full[robot.q_index] = q + dq
             wrapper.state.q = q_full
+            if not clamped:  # a full Newton step leaves ~|e|²: no need to look again
+                break
         return q_full[robot.q_index]
 
     def _soften(self) -> list[tuple[_Compiled, str, tuple[float, ...]]]:
@@ -510,8 +514,9 @@ def _solve_spd(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 def bounded_min_norm_step(
     J: np.ndarray, r: np.ndarray, lower: np.ndarray, upper: np.ndarray, damping: float = 1e-12
-) -> np.ndarray:
-    """Smallest Δq with J Δq = r and lower ≤ Δq ≤ upper (active set on the bounds).
+) -> tuple[np.ndarray, bool]:
+    """Smallest Δq with J Δq = r and lower ≤ Δq ≤ upper (active set on the bounds), and
+    whether any bound was active.
 
     Joints whose least-norm step would leave their bounds are clamped and the rest of
     ``r`` is taken by the free joints; ``damping`` regularises J Jᵀ. If the bounds make
@@ -523,7 +528,7 @@ def bounded_min_norm_step(
     dq = J.T @ _solve_spd(A, r)
     out = (dq < lower) | (dq > upper)
     if not out.any():  # the common case: nothing near a bound
-        return dq
+        return dq, False
     free = np.ones(J.shape[1], dtype=bool)
     for _ in range(J.shape[1]):
         dq[out] = np.minimum(np.maximum(dq[out], lower[out]), upper[out])
@@ -537,4 +542,4 @@ def bounded_min_norm_step(
         out = free & ((dq < lower) | (dq > upper))
         if not out.any():
             break
-    return np.minimum(np.maximum(dq, lower), upper)
+    return np.minimum(np.maximum(dq, lower), upper), True
