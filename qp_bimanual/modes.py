@@ -226,17 +226,21 @@ def self_handover_metric(
     commands: list[Command], script: Script, touch_distance: float
 ) -> dict[str, float]:
     """Robot EE distance while the operator's hands touch (the last tick of the touch),
-    and its mismatch with the operator's hand distance (mm)."""
+    its mismatch with the operator's hand distance, and the distance of the goals the
+    robot tracked (what the arbitration controls; the EEs can stop short of them where
+    collision geometry meets the self-collision margin) (mm)."""
     operator = np.linalg.norm(script.position[:, 0] - script.position[:, 1], axis=1)
     touching = np.flatnonzero(operator <= touch_distance + 1e-3)
     k = int(touching[-1]) if len(touching) else int(np.argmin(operator))
     robot = float(
         np.linalg.norm(commands[k].T_world_ee[0, :3, 3] - commands[k].T_world_ee[1, :3, 3])
     )
+    goal = commands[k].T_world_goal
     return {
         "ee_distance_at_touch_mm": 1e3 * robot,
         "operator_distance_at_touch_mm": 1e3 * float(operator[k]),
         "distance_mismatch_mm": 1e3 * abs(robot - float(operator[k])),
+        "goal_distance_at_touch_mm": 1e3 * float(np.linalg.norm(goal[0, :3, 3] - goal[1, :3, 3])),
     }
 
 
@@ -255,16 +259,14 @@ def seeking_metric(commands: list[Command], script: Script) -> dict[str, float]:
 
 @dataclass(frozen=True)
 class ModeTarget:
-    """Acceptance target of one experiment, checked on the ON run: ``value <= limit``
-    (``strict``: ``value < limit``)."""
+    """Acceptance target of one experiment, checked on the ON run: value <= limit."""
 
     metric: str
     limit: float
     unit: str
-    strict: bool = False
 
     def met(self, value: float) -> bool:
-        return value < self.limit if self.strict else value <= self.limit
+        return value <= self.limit
 
 
 MODE_NAMES: tuple[str, ...] = ("fixed_offset", "hold_still", "self_handover", "seeking")
@@ -275,8 +277,8 @@ TARGETS: dict[str, tuple[ModeTarget, ...]] = {
     ),
     "hold_still": (ModeTarget("held_ee_drift_mm", 2.0, "mm"),),
     "self_handover": (ModeTarget("distance_mismatch_mm", 10.0, "mm"),),
-    # ON must track the seeking hand better than OFF
-    "seeking": (ModeTarget("on_off_ratio", 1.0, "", strict=True),),
+    # ON must track the seeking hand better than OFF, by more than numerical noise
+    "seeking": (ModeTarget("on_off_ratio", 0.99, ""),),
 }
 HEALTH_KEYS: tuple[str, ...] = (
     "qp_failures",
@@ -375,10 +377,9 @@ def format_table(results: dict) -> str:
             target = entry["targets"].get(metric)
             mark = ""
             if target is not None:
-                op = "<" if metric == "on_off_ratio" else "<="
                 verdict = "ok" if target["met"] else "MISSED"
                 unit = f" {target['unit']}" if target["unit"] else ""
-                mark = f"{op} {target['limit']:g}{unit}: {verdict}"
+                mark = f"<= {target['limit']:g}{unit}: {verdict}"
             off_text = "" if math.isnan(off) else f"{off:10.3f}"
             lines.append(f"{name:<14} {metric:<42} {on:>10.3f} {off_text:>10}  {mark}")
         states = [s for s in ("on", "on_hard", "off") if s in entry]
