@@ -4,8 +4,9 @@ Feeds ``HandoverArbitration.solve`` a realistic moving input at 100 Hz: goals ar
 (0.4, 0, 1.0) m whose separation sweeps 0.05–0.40 m (the hands coming together for a
 handover and parting again), an operator hand distance that lags and undershoots it,
 and 1 mm / 2 mm of tracking noise; ``A_prev`` is the previous solution (the default).
-Prints median / p99 / max wall time of ``solve`` [µs], iterations and failures for a few
-settings, plus the bare CasADi call (buffer evaluation + stats) and a dict call for scale.
+Prints median / p99 / max wall time of ``solve`` [µs], iterations (Newton steps or
+sqpmethod iterations), failures and Newton fast-path rejections ("to sqp") for a few
+settings, plus the bare sqpmethod call (buffer evaluation + stats) and a dict call.
 
 Usage: python benchmarks/bench_arbitration.py [--ticks 3000] [--seed 0]
 """
@@ -67,11 +68,12 @@ def run(config: ArbitrationConfig, g: np.ndarray, d_t: np.ndarray) -> dict[str, 
         "it_max": float(iterations.max()),
         "failures": float(arbitration.failures),
         "retries": float(arbitration.retries),
+        "fallbacks": float(arbitration.newton_fallbacks),
     }
 
 
 def bare_calls(g: np.ndarray, d_t: np.ndarray) -> tuple[float, float]:
-    """Median µs of the bare buffer call (+ stats) and of a dict call, same inputs."""
+    """Median µs of the bare sqpmethod buffer call (+ stats) and of a dict call."""
     arbitration = HandoverArbitration()
     solver = arbitration._solver
     buffer_times, dict_times = [], []
@@ -100,21 +102,24 @@ def main() -> None:
     g, d_t = moving_input(args.ticks, args.seed)
     settings = {
         "default (eps4 = 1 m^2)": ArbitrationConfig(),
+        "3 Newton steps": ArbitrationConfig(newton_steps=3),
+        "sqpmethod only": ArbitrationConfig(newton_steps=0),
         "eps4 = 1e-4 m^2": ArbitrationConfig(smoothing_eps=1e-4),
-        "tol_du = 1e-8": ArbitrationConfig(tol_du=1e-8, tol_pr=1e-8),
+        "sqp only, tol_du = 1e-8": ArbitrationConfig(newton_steps=0, tol_du=1e-8, tol_pr=1e-8),
     }
     print(f"HandoverArbitration.solve, {args.ticks} warm-started ticks (seed {args.seed})")
     header = f"{'setting':<24}{'median':>9}{'p99':>9}{'max':>9}{'it mean':>9}{'it max':>8}"
-    print(header + f"{'fail':>6}{'retry':>7}   [µs]")
+    print(header + f"{'fail':>6}{'retry':>7}{'to sqp':>8}   [µs]")
     for name, config in settings.items():
         r = run(config, g, d_t)
         print(
             f"{name:<24}{r['median']:>9.1f}{r['p99']:>9.1f}{r['max']:>9.1f}{r['it_mean']:>9.2f}"
-            f"{r['it_max']:>8.0f}{r['failures']:>6.0f}{r['retries']:>7.0f}"
+            f"{r['it_max']:>8.0f}{r['failures']:>6.0f}{r['retries']:>7.0f}{r['fallbacks']:>8.0f}"
         )
     buffer_us, dict_us = bare_calls(g, d_t)
     print(
-        f"bare CasADi buffer call + stats(): median {buffer_us:.1f} µs; dict call {dict_us:.1f} µs"
+        f"bare sqpmethod buffer call + stats(): median {buffer_us:.1f} µs; "
+        f"dict call {dict_us:.1f} µs"
     )
 
 

@@ -18,11 +18,12 @@ the operator's hand distance (SPEC eq. 20).
 The NLP is built once in CasADi with parameters ``p = [g (6), d_t, A_prev (6)]`` and
 evaluated through :meth:`casadi.Function.buffer` s on preallocated NumPy arrays (no
 per-call argument conversion; a dict call costs ≈ 30 µs more). Each tick first tries a
-fast path: three undamped Newton steps from the warm start, compiled into one SX
-function (≈ 17 µs), accepted only where the gradient vanishes (‖∇f‖_∞ ≤ 1e-8) and the
+fast path: four undamped Newton steps from the warm start, compiled into one SX
+function (≈ 25 µs), accepted only where the gradient vanishes (‖∇f‖_∞ ≤ 1e-8) and the
 Hessian is positive definite; otherwise ``sqpmethod`` + ``qrqp`` (exact Hessian, line
-search) solves the tick (≈ 45 µs warm). On the bench input the fast path is accepted
-on 98 % of the ticks.
+search) solves the tick (≈ 45 µs warm). On the input of ``benchmarks/
+bench_arbitration.py`` the fast path is accepted on 99.8 % of the ticks (three steps:
+98 %, which put the slower sqpmethod ticks into the p99).
 :func:`arbitration_objective` is an independent NumPy implementation (the test reference).
 """
 
@@ -114,7 +115,7 @@ class ArbitrationConfig:
     tol_pr: float = 1e-6
     tol_du: float = 1e-6
     retry: bool = True
-    newton_steps: int = 3
+    newton_steps: int = 4
     newton_tol: float = 1e-8
 
     def __post_init__(self) -> None:

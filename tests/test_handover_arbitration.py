@@ -112,7 +112,7 @@ def test_objective_terms_by_hand() -> None:
 # --- solver ----------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("newton_steps", [3, 0])
+@pytest.mark.parametrize("newton_steps", [4, 0])
 @pytest.mark.parametrize("smoothing_eps", [1e-4, 1.0])
 def test_solution_matches_scipy_reference(smoothing_eps: float, newton_steps: int) -> None:
     """Over 50 seeded realistic inputs the solution equals SciPy's BFGS minimum to 1e-5 m,
@@ -145,7 +145,7 @@ def test_result_shape_and_types() -> None:
     assert arbitration.solve(g, 0.1).success
 
 
-@pytest.mark.parametrize("newton_steps", [3, 0])
+@pytest.mark.parametrize("newton_steps", [4, 0])
 def test_warm_start_slowly_moving_inputs(newton_steps: int) -> None:
     """Slowly moving inputs: the Newton fast path always succeeds (or, alone, sqpmethod
     takes ≤ 2 iterations a tick) and the output is smooth, without jumps."""
