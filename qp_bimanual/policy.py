@@ -262,6 +262,7 @@ class AssistancePolicy:
         self.blend: dict[str, float] = dict.fromkeys(MODE_KEYS, 0.0)  # smoothstep of it
         self.mode: str | None = None
         self._handover_time = 0.0  # [s] since the self-handover mode engaged
+        self._idle = True  # no mode engaged or fading: the task weights are mimicry's
 
     def mode_of(self, action: str) -> str | None:
         """The mode key an action engages under the enable flags (None: mimicry)."""
@@ -304,6 +305,10 @@ class AssistancePolicy:
             dt: tick [s] (advances the blends).
         """
         mode = self.mode_of(action)
+        if mode is None and self._idle:  # plain mimicry, every mode fully off: targets only
+            for side, pose in self.pose_tasks.items():
+                pose.T_world_target = T_world_goal[side]
+            return PolicyOutput(self._task_set, T_world_goal, None, {}, None)
         if mode != self.mode:
             if mode is not None:
                 self._activate(mode, T_world_goal, T_world_ee)
@@ -347,6 +352,8 @@ class AssistancePolicy:
                 self.config.hold_weight, blend[HOLD[side]], engaging=mode == HOLD[side]
             )
             self.velocity_tasks[side].weight = w_velocity
+        # the weights just set are the mimicry ones once every ramp is back at 0
+        self._idle = mode is None and not any(ramp.values())
         return PolicyOutput(
             task_set=self._task_set,
             T_world_goal=T_world_goal,
