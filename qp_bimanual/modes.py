@@ -289,10 +289,11 @@ HEALTH_KEYS: tuple[str, ...] = (
 
 
 def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | None = None) -> dict:
-    """Run the experiments (all, or ``modes``). Returns ``{"robot", "seed", "dt_s",
-    "simulated_operator", "modes": {mode: {"on": {metric: value, ...}, "off": {...},
-    ["on_hard": {...} (fixed_offset, hard relative pose),] ["on_off_ratio": r,]
-    "targets": {metric: {"limit", "unit", "value", "met"}}}}}``."""
+    """Run the experiments (all, or ``modes``). Returns ``{mode: {"on": {metric: value,
+    ...}, "off": {...}, ["on_hard": {...} (fixed_offset, hard relative pose),]
+    ["on_off_ratio": r,] "targets": {metric: {"limit", "unit", "value", "met"}}}, ...,
+    "meta": {"robot", "seed", "dt_s", "simulated_operator"}}``; metric names end in their
+    unit (``_mm``, ``_deg``)."""
     unknown = set(modes or ()) - set(MODE_NAMES)
     if unknown:
         raise ConfigError(f"unknown experiments {sorted(unknown)}; known: {list(MODE_NAMES)}")
@@ -342,28 +343,28 @@ def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | N
                     "met": bool(target.met(value)),
                 }
         results[name] = entry
-    return {
-        "robot": robot.name,
-        "seed": seed,
-        "dt_s": DT,
-        "simulated_operator": True,
-        "modes": results,
-    }
+    meta = {"robot": robot.name, "seed": seed, "dt_s": DT, "simulated_operator": True}
+    return {**results, "meta": meta}
+
+
+def _experiments(results: dict) -> dict[str, dict]:
+    return {name: entry for name, entry in results.items() if name != "meta"}
 
 
 def targets_met(results: dict) -> bool:
     """True when every experiment that ran met all its targets."""
-    return all(t["met"] for e in results["modes"].values() for t in e["targets"].values())
+    return all(t["met"] for e in _experiments(results).values() for t in e["targets"].values())
 
 
 def format_table(results: dict) -> str:
     """Plain-text table of :func:`run_modes` output."""
+    meta = results["meta"]
     lines = [
-        f"assistance modes ON vs OFF: robot {results['robot']}, simulated operator, "
-        f"seed {results['seed']}",
+        f"assistance modes ON vs OFF: robot {meta['robot']}, simulated operator, "
+        f"seed {meta['seed']}",
         f"{'mode':<14} {'metric':<42} {'ON':>10} {'OFF':>10}  target",
     ]
-    for name, entry in results["modes"].items():
+    for name, entry in _experiments(results).items():
         rows = [(m, entry["on"][m], entry["off"][m]) for m in entry["on"] if m not in HEALTH_KEYS]
         if "on_off_ratio" in entry:
             rows.append(("on_off_ratio", entry["on_off_ratio"], math.nan))

@@ -155,7 +155,7 @@ def test_each_mode_meets_its_target(mode_results, mode) -> None:
     """`qp-bimanual modes`: every mode meets its targets ON (fixed offset: soft and hard),
     clearly beats OFF, and no run has QP failures, limit or velocity violations
     (simulated operator, seed 0)."""
-    entry = mode_results["modes"][mode]
+    entry = mode_results[mode]
     assert len(entry["targets"]) >= len(TARGETS[mode])
     for key, target in entry["targets"].items():
         assert target["met"], (mode, key, target)

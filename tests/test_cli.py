@@ -127,8 +127,9 @@ def test_modes_json_reports_on_and_off(capsys) -> None:
     """`modes --json -` prints ON and OFF metrics with targets; exit 0 when all are met."""
     assert main(["modes", "--modes", "hold_still", "--json", "-"]) == 0
     results = json.loads(capsys.readouterr().out)
-    assert results["simulated_operator"] is True
-    entry = results["modes"]["hold_still"]
+    assert results["meta"]["simulated_operator"] is True
+    assert set(results) == {"hold_still", "meta"}
+    entry = results["hold_still"]
     assert entry["on"]["held_ee_drift_mm"] <= 2.0 < entry["off"]["held_ee_drift_mm"]
     assert entry["targets"]["held_ee_drift_mm"]["met"] is True
     assert main(["modes", "--modes", "juggling"]) == 2  # unknown experiment: clear error
