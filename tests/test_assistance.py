@@ -165,3 +165,18 @@ def test_each_mode_meets_its_target(mode_results, mode) -> None:
     for state in [s for s in ("on", "on_hard", "off") if s in entry]:
         for key in ("qp_failures", "limit_violations", "velocity_violations"):
             assert entry[state][key] == 0, (mode, state, key)
+
+
+def test_inactive_mode_tasks_leave_the_solver(default_robot) -> None:
+    """A mode's placo tasks exist only while it is engaged or fading: the solver's task
+    count grows at activation and returns to the mimicry count once the mode is off."""
+    controller = SharedController(default_robot, ControllerConfig())
+    solver = controller.backend.solver
+    _run(controller, ["null"] * 5)
+    mimicry = solver.tasks_count()
+    _run(controller, ["fixed_offset"] * 40)
+    engaged = solver.tasks_count()
+    _run(controller, ["null"] * 40)
+    assert engaged > mimicry and solver.tasks_count() == mimicry
+    _run(controller, ["fixed_offset"] * 40)  # re-created on the next use
+    assert solver.tasks_count() == engaged
