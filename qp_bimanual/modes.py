@@ -105,12 +105,17 @@ def fixed_offset_script(seed: int, duration: float = 5.0) -> Script:
     rng = np.random.default_rng(seed)
     t = np.arange(int(round((LEAD_IN + duration) / DT))) * DT
     s = _ramp(t, LEAD_IN, duration)
-    centre = np.stack([0.35 + 0.0 * s, -0.12 * s, 1.0 + 0.10 * np.sin(math.pi * s)], axis=1)
+    centre = np.stack([np.full_like(s, 0.35), -0.12 * s, 1.0 + 0.10 * np.sin(math.pi * s)], axis=1)
     yaw = math.radians(20.0) * s
     position = np.empty((len(t), 2, 3))
     rotation = np.empty((len(t), 2, 3, 3))
     for side, sign in ((Side.LEFT, 1.0), (Side.RIGHT, -1.0)):
-        offset = np.stack([-np.sin(yaw), np.cos(yaw), 0 * yaw], axis=1) * sign * HAND_SEPARATION / 2
+        offset = (
+            np.stack([-np.sin(yaw), np.cos(yaw), np.zeros_like(yaw)], axis=1)
+            * sign
+            * HAND_SEPARATION
+            / 2
+        )
         wobble = smooth_noise(rng, t, 0.01)
         position[:, side] = centre + offset + wobble
         rotvec = np.zeros((len(t), 3))
@@ -121,8 +126,8 @@ def fixed_offset_script(seed: int, duration: float = 5.0) -> Script:
 
 
 def hold_still_script(seed: int, duration: float = 5.0) -> Script:
-    """The left hand stirs (6 cm circles at 1 Hz) while the static right hand drifts 2 cm
-    and trembles (1 mm at 8–12 Hz)."""
+    """The left hand stirs (6 × 3 cm horizontal loops at 1 Hz) while the static right
+    hand drifts 2 cm and trembles (1 mm, 1° at 8–12 Hz)."""
     rng = np.random.default_rng(seed)
     t = np.arange(int(round((LEAD_IN + duration) / DT))) * DT
     active = np.clip((t - LEAD_IN) / duration, 0.0, 1.0)
