@@ -158,3 +158,59 @@ def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     a = a / np.linalg.norm(a)
     K = np.array([[0.0, -a[2], a[1]], [a[2], 0.0, -a[0]], [-a[1], a[0], 0.0]])
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
+
+
+# -- batched unit quaternions (..., 4), (x, y, z, w) --------------------------------------
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product a ⊗ b of (..., 4) quaternion arrays (x, y, z, w)."""
+    ax, ay, az, aw = np.moveaxis(np.asarray(a, dtype=float), -1, 0)
+    bx, by, bz, bw = np.moveaxis(np.asarray(b, dtype=float), -1, 0)
+    return np.stack(
+        [
+            aw * bx + ax * bw + ay * bz - az * by,
+            aw * by - ax * bz + ay * bw + az * bx,
+            aw * bz + ax * by - ay * bx + az * bw,
+            aw * bw - ax * bx - ay * by - az * bz,
+        ],
+        axis=-1,
+    )
+
+
+def quat_conjugate(q: np.ndarray) -> np.ndarray:
+    """q⁻¹ of unit quaternions (..., 4)."""
+    out = np.array(q, dtype=float)
+    out[..., :3] *= -1.0
+    return out
+
+
+def quat_log(q: np.ndarray) -> np.ndarray:
+    """Rotation vectors (..., 3) [rad] of unit quaternions (..., 4), shorter arc (q and −q
+    give the same result; ‖ω‖ ≤ π)."""
+    q = np.asarray(q, dtype=float)
+    v, w = q[..., :3], q[..., 3]
+    sign = np.where(w < 0.0, -1.0, 1.0)
+    v, w = v * sign[..., None], w * sign
+    n = np.linalg.norm(v, axis=-1)
+    angle = 2.0 * np.arctan2(n, w)
+    # ω = angle · v/‖v‖; near zero angle/‖v‖ → 2 (its limit), without dividing by ~0
+    scale = np.where(n > 1e-12, angle / np.maximum(n, 1e-300), 2.0)
+    return v * scale[..., None]
+
+
+def quat_exp(omega: np.ndarray) -> np.ndarray:
+    """Unit quaternions (..., 4) of rotation vectors (..., 3) [rad]."""
+    omega = np.asarray(omega, dtype=float)
+    angle = np.linalg.norm(omega, axis=-1)
+    half = 0.5 * angle
+    # sin(θ/2)/θ → 1/2 as θ → 0
+    scale = np.where(angle > 1e-12, np.sin(half) / np.maximum(angle, 1e-300), 0.5)
+    return np.concatenate([omega * scale[..., None], np.cos(half)[..., None]], axis=-1)
+
+
+def quat_angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Angle [rad] of a⁻¹ ⊗ b, i.e. ‖log(a⁻¹ b)‖ ∈ [0, π], for (..., 4) arrays.
+
+    2·atan2(‖v‖, |w|) of the relative quaternion: accurate for tiny angles, where
+    2·acos(|a·b|) loses half the digits."""
+    rel = quat_multiply(quat_conjugate(a), b)
+    return 2.0 * np.arctan2(np.linalg.norm(rel[..., :3], axis=-1), np.abs(rel[..., 3]))

@@ -1,0 +1,305 @@
+"""Kinematic features of the two hands (SPEC section 3, paper eqs. 1 and 7) and the
+bilateral filter for recorded data (SPEC eqs. 3–6).
+
+Per sample t, with dominant hand d and non-dominant hand n (right-dominant by default),
+positions p, unit quaternions q and Δt the time since the previous (valid) sample:
+
+    Φ_t = [ ‖p_d − p_n‖,                                   hand distance       [m]
+            (‖p_d − p_n‖ − ‖p_d,t−1 − p_n,t−1‖) / Δt,       its rate            [m/s]
+            ‖p_d,t − p_d,t−1‖ / Δt,                         dominant speed      [m/s]
+            ‖log(q_d,t−1⁻¹ q_d,t)‖ / Δt,                    dominant ang. speed [rad/s]
+            ‖p_n,t − p_n,t−1‖ / Δt,                         other speed         [m/s]
+            ‖log(q_n,t−1⁻¹ q_n,t)‖ / Δt ]                   other ang. speed    [rad/s]
+
+Dividing by Δt (the SPEC's deviation from the paper) makes the features rates, so one
+model serves any input rate and jittery timestamps. The first sample has no predecessor:
+its four rates are 0. A sample with an invalid hand (NaN, zero quaternion, stale) yields
+the previous row again and is skipped as a predecessor: the next valid sample's rates
+use the time since the last valid one. :class:`FeatureStream` (one sample in, one row
+out, for the control loop) and :func:`compute_features` (a whole recording) give the
+same rows (tested).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.geometry import quat_angle_between, quat_conjugate, quat_exp, quat_log
+from qp_bimanual.geometry import quat_multiply as _qmul
+from qp_bimanual.hands import HandFrame, Side
+
+FEATURE_NAMES: tuple[str, ...] = (
+    "hand_distance",
+    "hand_distance_rate",
+    "dominant_speed",
+    "dominant_angular_speed",
+    "nondominant_speed",
+    "nondominant_angular_speed",
+)
+FEATURE_UNITS: tuple[str, ...] = ("m", "m/s", "m/s", "rad/s", "m/s", "rad/s")
+N_FEATURES = len(FEATURE_NAMES)
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """Which hand is dominant (``"right"`` by default; the operator's handedness)."""
+
+    dominant: str = "right"
+
+    def __post_init__(self) -> None:
+        if self.dominant not in ("left", "right"):
+            raise ConfigError(
+                f"FeatureConfig.dominant must be 'left' or 'right', got {self.dominant!r}"
+            )
+
+    @property
+    def dominant_side(self) -> Side:
+        return Side.RIGHT if self.dominant == "right" else Side.LEFT
+
+    def to_dict(self) -> dict[str, str]:
+        return {"dominant": self.dominant}
+
+    @classmethod
+    def from_dict(cls, data: dict) -> FeatureConfig:
+        unknown = set(data) - {"dominant"}
+        if unknown:
+            raise ConfigError(f"FeatureConfig: unknown fields {sorted(unknown)}")
+        return cls(**data)
+
+
+def compute_features(
+    t: np.ndarray,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    config: FeatureConfig | None = None,
+    valid: np.ndarray | None = None,
+) -> np.ndarray:
+    """(N, 6) feature rows of a recording: ``t`` (N,) [s] strictly increasing,
+    ``position`` (N, 2, 3) [m], ``quaternion`` (N, 2, 4) unit (x, y, z, w), ``valid``
+    (N, 2) (default: all valid). Rows of invalid samples repeat the previous row (zeros
+    before the first valid sample)."""
+    config = config or FeatureConfig()
+    t = np.asarray(t, dtype=float)
+    n = len(t)
+    if position.shape != (n, 2, 3) or quaternion.shape != (n, 2, 4):
+        raise ValueError(
+            f"compute_features: need position (N, 2, 3) and quaternion (N, 2, 4) for N = {n}, "
+            f"got {position.shape} and {quaternion.shape}"
+        )
+    ok = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).all(axis=1)
+    idx = np.flatnonzero(ok)
+    out = np.zeros((n, N_FEATURES))
+    if len(idx) == 0:
+        return out
+    if np.any(np.diff(t[idx]) <= 0.0):
+        raise ValueError("compute_features: sample times must be strictly increasing")
+    d, o = config.dominant_side, config.dominant_side.other
+    p, q, tv = position[idx], quaternion[idx], t[idx]
+    rows = np.zeros((len(idx), N_FEATURES))
+    distance = np.linalg.norm(p[:, d] - p[:, o], axis=1)
+    rows[:, 0] = distance
+    dt = np.diff(tv)
+    rows[1:, 1] = np.diff(distance) / dt
+    for column, side in ((2, d), (4, o)):
+        rows[1:, column] = np.linalg.norm(np.diff(p[:, side], axis=0), axis=1) / dt
+        rows[1:, column + 1] = quat_angle_between(q[:-1, side], q[1:, side]) / dt
+    # forward-fill over invalid samples: row i is the last valid row at or before i
+    last_valid = np.maximum.accumulate(np.where(ok, np.arange(n), -1))
+    has = last_valid >= 0
+    position_in_rows = np.cumsum(ok) - 1  # index into ``rows`` of the last valid sample
+    out[has] = rows[position_in_rows[has]]
+    return out
+
+
+class FeatureStream:
+    """Streaming features: :meth:`update` takes one sample and returns its row (6,).
+
+    Same definitions and invalid-sample rule as :func:`compute_features`; a sample
+    whose time does not advance past the last valid one is treated as invalid.
+    """
+
+    def __init__(self, config: FeatureConfig | None = None) -> None:
+        self.config = config or FeatureConfig()
+        self._d = int(self.config.dominant_side)
+        self._o = 1 - self._d
+        self.reset()
+
+    def reset(self) -> None:
+        self._prev: tuple[float, list, list, float] | None = None  # t, p, q, distance
+        self._row = np.zeros(N_FEATURES)
+
+    @property
+    def row(self) -> np.ndarray:
+        """The last row returned (zeros before the first valid sample)."""
+        return self._row
+
+    def update(self, frame: HandFrame) -> np.ndarray:
+        """Row (6,) of the features at ``frame`` (a copy; see the module docstring)."""
+        if not frame.all_valid:
+            return self._row.copy()
+        return self.update_arrays(frame.t, frame.position, frame.quaternion)
+
+    def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+        """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
+        (2, 4) unit quaternions."""
+        p = position.tolist()
+        q = quaternion.tolist()
+        d, o = self._d, self._o
+        distance = math.dist(p[d], p[o])
+        prev = self._prev
+        if prev is None:
+            row = [distance, 0.0, 0.0, 0.0, 0.0, 0.0]
+        else:
+            t0, p0, q0, distance0 = prev
+            dt = t - t0
+            if not dt > 0.0:
+                return self._row.copy()
+            row = [
+                distance,
+                (distance - distance0) / dt,
+                math.dist(p[d], p0[d]) / dt,
+                _angle(q0[d], q[d]) / dt,
+                math.dist(p[o], p0[o]) / dt,
+                _angle(q0[o], q[o]) / dt,
+            ]
+        self._prev = (t, p, q, distance)
+        self._row = np.array(row)
+        return self._row.copy()
+
+
+def _angle(a: list[float], b: list[float]) -> float:
+    """‖log(a⁻¹ b)‖ [rad] for unit quaternions (x, y, z, w) given as floats."""
+    ax, ay, az, aw = a
+    bx, by, bz, bw = b
+    # a⁻¹ ⊗ b with a⁻¹ = (−ax, −ay, −az, aw)
+    x = aw * bx - ax * bw - ay * bz + az * by
+    y = aw * by + ax * bz - ay * bw - az * bx
+    z = aw * bz - ax * by + ay * bx - az * bw
+    w = aw * bw + ax * bx + ay * by + az * bz
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+
+
+# -- bilateral filter (SPEC eqs. 3–6) -----------------------------------------------------
+@dataclass(frozen=True)
+class BilateralFilterConfig:
+    """Bilateral smoothing of recorded hand poses.
+
+    Each hand's position at sample t is replaced by the weighted mean of the positions
+    p_v, v ∈ [t − Θ, t + Θ] (causal: [t − Θ, t]), with weights
+    γ_r(‖p_v − p_t‖) · γ_s(|t_v − t|), γ(x) = exp(−x² / 2σ²); orientations the same on
+    the quaternion log-maps relative to q_t: q̂_t = q_t ⊗ exp(Σ w_v log(q_t⁻¹ q_v) / Σ w_v),
+    range weight on ‖log(q_t⁻¹ q_v)‖. The range kernels keep fast, real motion (a large
+    change between neighbours gets little weight) while smoothing tremor and noise.
+
+    Attributes:
+        half_window: Θ [s]
+        sigma_time: σ_s [s]
+        sigma_position: σ_r of positions [m]
+        sigma_rotation: σ_r of orientations [rad]
+    """
+
+    half_window: float = 0.05  # [s]
+    sigma_time: float = 0.025  # [s]
+    sigma_position: float = 0.005  # [m]
+    sigma_rotation: float = 0.05  # [rad]
+
+    def __post_init__(self) -> None:
+        for name in ("half_window", "sigma_time", "sigma_position", "sigma_rotation"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+                raise ConfigError(f"BilateralFilterConfig.{name} must be > 0, got {value!r}")
+
+
+def bilateral_filter(
+    t: np.ndarray,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    config: BilateralFilterConfig | None = None,
+    causal: bool = False,
+    valid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Filtered (positions (N, 2, 3), quaternions (N, 2, 4)) of one recording (filter
+    each recording separately). Invalid hands neither contribute nor change."""
+    config = config or BilateralFilterConfig()
+    t = np.asarray(t, dtype=float)
+    n = len(t)
+    ok = np.ones((n, 2), dtype=bool) if valid is None else np.asarray(valid, dtype=bool)
+    lo = np.searchsorted(t, t - config.half_window - 1e-12, side="left")
+    hi = np.arange(n) if causal else np.searchsorted(t, t + config.half_window + 1e-12, "right") - 1
+    width = int((hi - lo).max()) + 1 if n else 0
+    offsets = np.arange(width)
+    neighbour = lo[:, None] + offsets[None, :]  # (N, K)
+    in_window = neighbour <= hi[:, None]
+    neighbour = np.minimum(neighbour, n - 1)
+    dt = t[neighbour] - t[:, None]
+    w_time = np.exp(-0.5 * (dt / config.sigma_time) ** 2) * in_window
+    out_p = np.array(position, dtype=float)
+    out_q = np.array(quaternion, dtype=float)
+    for side in (Side.LEFT, Side.RIGHT):
+        mask = w_time * ok[neighbour, side]
+        centre_ok = ok[:, side]
+        p = position[:, side]
+        p_nb = p[neighbour]  # (N, K, 3)
+        dp = p_nb - p[:, None, :]
+        w = mask * np.exp(-0.5 * np.sum(dp * dp, axis=-1) / config.sigma_position**2)
+        total = w.sum(axis=1)
+        use = centre_ok & (total > 0)
+        out_p[use, side] = np.einsum("nk,nkd->nd", w[use], p_nb[use]) / total[use, None]
+        q = quaternion[:, side]
+        rel = quat_log(_qmul(quat_conjugate(q)[:, None, :], q[neighbour]))  # (N, K, 3)
+        w = mask * np.exp(-0.5 * np.sum(rel * rel, axis=-1) / config.sigma_rotation**2)
+        total = w.sum(axis=1)
+        use = centre_ok & (total > 0)
+        mean = np.einsum("nk,nkd->nd", w[use], rel[use]) / total[use, None]
+        out_q[use, side] = _qmul(q[use], quat_exp(mean))
+    return out_p, out_q
+
+
+class CausalBilateralFilter:
+    """Online form of :func:`bilateral_filter` with ``causal=True``: one sample in, its
+    filtered poses out, equal to the batch result on the same samples (tested). Only the
+    newest sample is computed each call (its window is the last Θ seconds)."""
+
+    def __init__(self, config: BilateralFilterConfig | None = None) -> None:
+        self.config = config or BilateralFilterConfig()
+        self.reset()
+
+    def reset(self) -> None:
+        self._t: list[float] = []
+        self._p: list[np.ndarray] = []
+        self._q: list[np.ndarray] = []
+        self._ok: list[np.ndarray] = []
+
+    def update(self, frame: HandFrame) -> HandFrame:
+        """The filtered frame (invalid hands pass through unchanged)."""
+        c = self.config
+        horizon = frame.t - c.half_window - 1e-12
+        while self._t and self._t[0] < horizon:
+            for buffer in (self._t, self._p, self._q, self._ok):
+                del buffer[0]
+        self._t.append(frame.t)
+        self._p.append(frame.position)
+        self._q.append(frame.quaternion)
+        self._ok.append(frame.valid)
+        dt = np.array(self._t) - frame.t  # (K,)
+        w_time = np.exp(-0.5 * (dt / c.sigma_time) ** 2)
+        p_nb, q_nb, ok = np.stack(self._p), np.stack(self._q), np.stack(self._ok)
+        position = np.array(frame.position, dtype=float)
+        quaternion = np.array(frame.quaternion, dtype=float)
+        for side in (Side.LEFT, Side.RIGHT):
+            if not frame.valid[side]:
+                continue
+            mask = w_time * ok[:, side]
+            dp = p_nb[:, side] - frame.position[side]
+            w = mask * np.exp(-0.5 * np.sum(dp * dp, axis=-1) / c.sigma_position**2)
+            position[side] = w @ p_nb[:, side] / w.sum()
+            rel = quat_log(_qmul(quat_conjugate(frame.quaternion[side]), q_nb[:, side]))
+            w = mask * np.exp(-0.5 * np.sum(rel * rel, axis=-1) / c.sigma_rotation**2)
+            quaternion[side] = _qmul(frame.quaternion[side], quat_exp(w @ rel / w.sum()))
+        return HandFrame(
+            frame.t, position, quaternion, frame.valid, frame.label, frame.invalid_reason
+        )
