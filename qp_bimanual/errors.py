@@ -36,3 +36,13 @@ class SolverError(QPBimanualError, RuntimeError):
 
 class MissingDependencyError(QPBimanualError, ImportError):
     """An optional heavy dependency is not installed; the message says how to install it."""
+
+
+class ModelFileError(QPBimanualError, ValueError):
+    """A classifier model file is missing, corrupt or incompatible; the message names the
+    file and the problem."""
+
+    def __init__(self, path: object, problem: str) -> None:
+        super().__init__(f"{path}: {problem}")
+        self.path = path
+        self.problem = problem

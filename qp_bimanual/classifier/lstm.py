@@ -1,0 +1,144 @@
+"""The action LSTM in NumPy: one layer, a per-step linear head, softmax, plurality vote.
+
+    gates = W_ih x_t + W_hh h_{t−1} + b,   [i, f, g, o] = split(gates)   (torch's order)
+    c_t = σ(f) ⊙ c_{t−1} + σ(i) ⊙ tanh(g),   h_t = σ(o) ⊙ tanh(c_t)
+    y_t = softmax(W_out h_t + b_out)
+
+The state starts at zero at the beginning of a sequence and is carried from step to
+step; the decision at t is the plurality vote argmax Σ_{k=t−ω+1..t} y_k (SPEC section 4).
+:func:`classify_sequence` (a whole recording at once) and the online
+:class:`~qp_bimanual.classifier.online.ActionClassifier` (one step per tick) share
+:func:`lstm_step`, so they give the same outputs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from qp_bimanual.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class LSTMWeights:
+    """Weights of the LSTM and its head (float64).
+
+    Attributes:
+        w_ih: (4H, F) input weights, gate order i, f, g, o.
+        w_hh: (4H, H) recurrent weights.
+        b: (4H,) bias (torch's b_ih + b_hh).
+        w_out: (C, H) head weights.
+        b_out: (C,) head bias.
+    """
+
+    w_ih: np.ndarray
+    w_hh: np.ndarray
+    b: np.ndarray
+    w_out: np.ndarray
+    b_out: np.ndarray
+
+    def __post_init__(self) -> None:
+        hidden = self.w_hh.shape[1] if self.w_hh.ndim == 2 else -1
+        n_features = self.w_ih.shape[1] if self.w_ih.ndim == 2 else -1
+        n_classes = self.w_out.shape[0] if self.w_out.ndim == 2 else -1
+        want = {
+            "w_ih": (4 * hidden, n_features),
+            "w_hh": (4 * hidden, hidden),
+            "b": (4 * hidden,),
+            "w_out": (n_classes, hidden),
+            "b_out": (n_classes,),
+        }
+        got = {name: getattr(self, name).shape for name in want}
+        if got != want or min(min(s) for s in want.values()) <= 0:
+            raise ConfigError(
+                f"LSTMWeights: inconsistent shapes {got}; expected w_ih (4H, F), w_hh (4H, H), "
+                "b (4H,), w_out (C, H), b_out (C,)"
+            )
+        for name in want:
+            if not np.isfinite(getattr(self, name)).all():
+                raise ConfigError(f"LSTMWeights.{name} has non-finite values")
+
+    @property
+    def hidden_size(self) -> int:
+        return self.w_hh.shape[1]
+
+    @property
+    def n_features(self) -> int:
+        return self.w_ih.shape[1]
+
+    @property
+    def n_classes(self) -> int:
+        return self.w_out.shape[0]
+
+
+def _sigmoid(z: np.ndarray) -> np.ndarray:
+    return 0.5 * (1.0 + np.tanh(0.5 * z))  # = 1 / (1 + e^−z), without overflow
+
+
+def lstm_step(
+    weights: LSTMWeights, x: np.ndarray, h: np.ndarray, c: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One step: (class probabilities y_t (C,), h_t, c_t) from normalised input x (F,)."""
+    n = weights.hidden_size
+    gates = weights.w_ih @ x + weights.w_hh @ h + weights.b
+    if_ = _sigmoid(gates[: 2 * n])
+    c = if_[n:] * c + if_[:n] * np.tanh(gates[2 * n : 3 * n])
+    h = _sigmoid(gates[3 * n :]) * np.tanh(c)
+    z = weights.w_out @ h + weights.b_out
+    e = np.exp(z - z.max())
+    return e / e.sum(), h, c
+
+
+def lstm_sequence(weights: LSTMWeights, x: np.ndarray) -> np.ndarray:
+    """Per-step class probabilities (N, C) of a normalised sequence x (N, F), the state
+    starting at zero."""
+    h = np.zeros(weights.hidden_size)
+    c = np.zeros(weights.hidden_size)
+    out = np.empty((len(x), weights.n_classes))
+    for k in range(len(x)):
+        out[k], h, c = lstm_step(weights, x[k], h, c)
+    return out
+
+
+class VoteWindow:
+    """Running plurality vote: :meth:`push` adds this step's probabilities and returns
+    the mean of the last ``window`` (fewer at the start). A running sum (add the new,
+    subtract the one leaving), so a step costs O(C) whatever ω; the batch vote uses the
+    same object, so both give bit-identical results."""
+
+    def __init__(self, window: int, n_classes: int) -> None:
+        self.window = window
+        self._ring = np.zeros((window, n_classes))
+        self._sum = np.zeros(n_classes)
+        self._count = 0
+
+    def push(self, y: np.ndarray) -> np.ndarray:
+        slot = self._count % self.window
+        if self._count >= self.window:
+            self._sum -= self._ring[slot]
+        self._ring[slot] = y
+        self._sum += y
+        self._count += 1
+        return self._sum / min(self._count, self.window)
+
+
+def vote(probabilities: np.ndarray, window: int) -> np.ndarray:
+    """Plurality vote (N, C): at t, the mean of the per-step probabilities over the last
+    ``window`` steps (fewer at the start)."""
+    votes = VoteWindow(window, probabilities.shape[1])
+    return np.array([votes.push(y) for y in probabilities]).reshape(probabilities.shape)
+
+
+def classify_sequence(
+    weights: LSTMWeights,
+    window: int,
+    features: np.ndarray,
+    mean: np.ndarray,
+    std: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(decisions (N,) class indices, voted probabilities (N, C)) of raw feature rows
+    (N, F), normalised with ``mean`` / ``std``."""
+    per_step = lstm_sequence(weights, (features - mean) / std)
+    voted = vote(per_step, window)
+    return voted.argmax(axis=1), voted

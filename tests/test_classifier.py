@@ -1,0 +1,150 @@
+"""The action classifier: NumPy LSTM = torch LSTM, streaming = whole-sequence inference,
+model files round-trip and bad files fail clearly."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qp_bimanual.actions import ACTION_LABELS
+from qp_bimanual.classifier import (
+    CHECKPOINT_FORMAT,
+    HIDDEN_SIZE,
+    ActionClassifier,
+    LSTMWeights,
+    ModelCheckpoint,
+    classify_sequence,
+    load_checkpoint,
+    lstm_sequence,
+)
+from qp_bimanual.errors import ModelFileError
+from qp_bimanual.features import N_FEATURES, FeatureConfig
+
+
+def _random_checkpoint(seed: int = 0, window: int = 25) -> ModelCheckpoint:
+    rng = np.random.default_rng(seed)
+    h, f, c = HIDDEN_SIZE, N_FEATURES, len(ACTION_LABELS)
+    weights = LSTMWeights(
+        w_ih=rng.normal(0, 0.5, (4 * h, f)),
+        w_hh=rng.normal(0, 0.3, (4 * h, h)),
+        b=rng.normal(0, 0.1, 4 * h),
+        w_out=rng.normal(0, 0.5, (c, h)),
+        b_out=rng.normal(0, 0.1, c),
+    )
+    return ModelCheckpoint(
+        weights=weights,
+        feature_mean=rng.normal(0, 0.1, f),
+        feature_std=rng.uniform(0.5, 2.0, f),
+        window=window,
+        feature_config=FeatureConfig("left"),
+        train_config={"epochs": 3},
+        metrics={"core_accuracy": 0.5},
+    )
+
+
+def test_numpy_lstm_matches_torch() -> None:
+    """The NumPy forward pass equals torch's nn.LSTM + Linear + softmax (float64)."""
+    torch = pytest.importorskip("torch")
+    ckpt = _random_checkpoint()
+    w = ckpt.weights
+    lstm = torch.nn.LSTM(N_FEATURES, HIDDEN_SIZE, batch_first=True).double()
+    head = torch.nn.Linear(HIDDEN_SIZE, len(ACTION_LABELS)).double()
+    with torch.no_grad():
+        lstm.weight_ih_l0.copy_(torch.from_numpy(w.w_ih))
+        lstm.weight_hh_l0.copy_(torch.from_numpy(w.w_hh))
+        lstm.bias_ih_l0.copy_(torch.from_numpy(w.b))
+        lstm.bias_hh_l0.zero_()
+        head.weight.copy_(torch.from_numpy(w.w_out))
+        head.bias.copy_(torch.from_numpy(w.b_out))
+        x = np.random.default_rng(1).normal(size=(200, N_FEATURES))
+        out, _ = lstm(torch.from_numpy(x)[None])
+        reference = torch.softmax(head(out), dim=-1)[0].numpy()
+    np.testing.assert_allclose(lstm_sequence(w, x), reference, atol=1e-12)
+
+
+def test_online_steps_equal_whole_sequence_inference() -> None:
+    """ActionClassifier.step, one row per tick, gives the same decisions and voted
+    probabilities as classify_sequence on the whole recording; reset starts over."""
+    ckpt = _random_checkpoint(window=5)
+    rng = np.random.default_rng(2)
+    # blocks of different input levels, so that the decisions change along the recording
+    rows = np.repeat(rng.normal(0, 3, (6, N_FEATURES)), 50, axis=0)
+    rows += rng.normal(0, 0.1, rows.shape)
+    decisions, voted = classify_sequence(
+        ckpt.weights, ckpt.window, rows, ckpt.feature_mean, ckpt.feature_std
+    )
+    online = ActionClassifier(ckpt)
+    for _ in range(2):  # twice: reset must restore the initial state exactly
+        online.reset()
+        for k, row in enumerate(rows):
+            label, probabilities = online.step(row)
+            assert label == ACTION_LABELS[decisions[k]]
+            np.testing.assert_allclose(probabilities, voted[k], rtol=0, atol=1e-15)
+    assert len(set(decisions.tolist())) > 1  # the test data does exercise several classes
+
+
+def test_vote_is_the_mean_of_the_last_window_outputs() -> None:
+    """The voted probabilities are the mean of the last ω per-step outputs (fewer at the
+    start), and they sum to one."""
+    ckpt = _random_checkpoint(window=10)
+    rows = np.random.default_rng(3).normal(size=(40, N_FEATURES))
+    per_step = lstm_sequence(ckpt.weights, (rows - ckpt.feature_mean) / ckpt.feature_std)
+    _, voted = classify_sequence(ckpt.weights, 10, rows, ckpt.feature_mean, ckpt.feature_std)
+    np.testing.assert_allclose(voted[3], per_step[:4].mean(axis=0), atol=1e-15)
+    np.testing.assert_allclose(voted[25], per_step[16:26].mean(axis=0), atol=1e-15)
+    np.testing.assert_allclose(voted.sum(axis=1), 1.0, atol=1e-12)
+
+
+def test_checkpoint_round_trip(tmp_path) -> None:
+    """Saving and loading keeps weights, statistics, ω, handedness, configs and metrics."""
+    ckpt = _random_checkpoint()
+    path = ckpt.save(tmp_path / "model")
+    assert path.suffix == ".npz"
+    loaded = load_checkpoint(path)
+    for name in ("w_ih", "w_hh", "b", "w_out", "b_out"):
+        np.testing.assert_array_equal(getattr(loaded.weights, name), getattr(ckpt.weights, name))
+    np.testing.assert_array_equal(loaded.feature_mean, ckpt.feature_mean)
+    np.testing.assert_array_equal(loaded.feature_std, ckpt.feature_std)
+    assert loaded.window == ckpt.window and loaded.labels == ACTION_LABELS
+    assert loaded.feature_config == FeatureConfig("left")
+    assert loaded.train_config == {"epochs": 3} and loaded.metrics == {"core_accuracy": 0.5}
+
+
+def _rewrite(path, tmp_path, **changes):
+    with np.load(path) as data:
+        contents = {k: data[k] for k in data.files}
+    for key, value in changes.items():
+        if value is None:
+            contents.pop(key)
+        else:
+            contents[key] = value
+    out = tmp_path / "changed.npz"
+    np.savez(out, **contents)
+    return out
+
+
+def test_bad_model_files_fail_clearly(tmp_path) -> None:
+    """Missing, corrupt, foreign or incompatible files raise ModelFileError naming the
+    file and the problem."""
+    good = _random_checkpoint().save(tmp_path / "good.npz")
+    with pytest.raises(ModelFileError, match="no such model file"):
+        load_checkpoint(tmp_path / "absent.npz")
+    garbage = tmp_path / "garbage.npz"
+    garbage.write_bytes(b"not a zip file at all")
+    with pytest.raises(ModelFileError, match="not a readable"):
+        load_checkpoint(garbage)
+    with pytest.raises(ModelFileError, match="missing"):
+        load_checkpoint(_rewrite(good, tmp_path, w_hh=None))
+    header = json.loads(str(np.load(good)["header"]))
+    header["format"] = "someone-else/9"
+    with pytest.raises(ModelFileError, match="incompatible model format"):
+        load_checkpoint(_rewrite(good, tmp_path, header=np.array(json.dumps(header))))
+    with pytest.raises(ModelFileError, match="inconsistent shapes"):
+        load_checkpoint(_rewrite(good, tmp_path, w_hh=np.zeros((3, 3))))
+    header = json.loads(str(np.load(good)["header"]))
+    header["labels"] = list(reversed(ACTION_LABELS))
+    with pytest.raises(ModelFileError, match="labels"):
+        load_checkpoint(_rewrite(good, tmp_path, header=np.array(json.dumps(header))))
+    assert CHECKPOINT_FORMAT in str(np.load(good)["header"])
