@@ -1,0 +1,176 @@
+"""Labelled data for the classifier: recordings → feature sequences with per-step labels,
+split by operator, normalisation statistics, training chunks.
+
+Any SPEC section 9 file with a ``label`` column works. The operator of a file (for the
+disjoint-people split) is taken from ``manifest.json`` beside it when there is one
+(``{"files": [{"file": name, "operator": id}, ...]}``, as ``generate-data`` writes), and
+is the file's stem otherwise (one operator per file).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.features import FeatureConfig, compute_features
+from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
+
+UNLABELLED = -1  # label index of samples without a label (ignored by loss and metrics)
+TRAJECTORY_SUFFIXES = (".csv", ".npz")
+
+
+@dataclass(frozen=True)
+class LabelledSequence:
+    """One recording as the classifier sees it.
+
+    Attributes:
+        name: where it came from (file path or a given name).
+        operator: who performed it (split unit).
+        t: (N,) sample times [s].
+        features: (N, 6) raw feature rows (SPEC section 3).
+        labels: (N,) class indices into ``ACTION_LABELS`` (``UNLABELLED`` = −1).
+    """
+
+    name: str
+    operator: str
+    t: np.ndarray
+    features: np.ndarray
+    labels: np.ndarray
+
+    @property
+    def duration(self) -> float:
+        return float(self.t[-1] - self.t[0]) if len(self.t) > 1 else 0.0
+
+
+def label_indices(labels: Sequence[str | None] | None, n: int, name: str) -> np.ndarray:
+    """(n,) class indices of label strings (None → UNLABELLED); unknown labels raise."""
+    if labels is None:
+        return np.full(n, UNLABELLED)
+    out = np.empty(n, dtype=int)
+    for i, label in enumerate(labels):
+        if label is None or label == "":
+            out[i] = UNLABELLED
+            continue
+        index = LABEL_INDEX.get(label)
+        if index is None:
+            raise ConfigError(
+                f"{name}: unknown label {label!r} at sample {i}; known: {ACTION_LABELS}"
+            )
+        out[i] = index
+    return out
+
+
+def sequence_from_trajectory(
+    trajectory: HandTrajectory,
+    operator: str,
+    feature_config: FeatureConfig | None = None,
+    name: str | None = None,
+) -> LabelledSequence:
+    """Features and label indices of one labelled recording."""
+    name = name or str(trajectory.path or "trajectory")
+    features = compute_features(
+        trajectory.t, trajectory.position, trajectory.quaternion, feature_config, trajectory.valid
+    )
+    labels = label_indices(trajectory.labels, len(trajectory.t), name)
+    return LabelledSequence(name, operator, trajectory.t.copy(), features, labels)
+
+
+def trajectory_files(paths: Iterable[str | Path]) -> list[Path]:
+    """Files given directly, plus every .csv/.npz inside given folders (sorted)."""
+    out: list[Path] = []
+    for path in map(Path, paths):
+        if path.is_dir():
+            out += sorted(p for p in path.iterdir() if p.suffix.lower() in TRAJECTORY_SUFFIXES)
+        elif path.is_file():
+            out.append(path)
+        else:
+            raise ConfigError(f"{path}: no such file or folder")
+    if not out:
+        raise ConfigError(f"no hand-trajectory files (.csv, .npz) in {list(map(str, paths))}")
+    return out
+
+
+def _operators_from_manifest(folder: Path) -> dict[str, str]:
+    manifest = folder / "manifest.json"
+    if not manifest.is_file():
+        return {}
+    try:
+        data = json.loads(manifest.read_text())
+        return {str(e["file"]): str(e["operator"]) for e in data.get("files", [])}
+    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+        raise ConfigError(f"{manifest}: unreadable manifest ({exc})") from exc
+
+
+def load_sequences(
+    paths: Iterable[str | Path], feature_config: FeatureConfig | None = None
+) -> list[LabelledSequence]:
+    """Read labelled recordings (files or folders) into feature sequences."""
+    sequences = []
+    manifests: dict[Path, dict[str, str]] = {}
+    for path in trajectory_files(paths):
+        folder = path.parent
+        if folder not in manifests:
+            manifests[folder] = _operators_from_manifest(folder)
+        operator = manifests[folder].get(path.name, path.stem)
+        sequences.append(
+            sequence_from_trajectory(read_trajectory(path), operator, feature_config, str(path))
+        )
+    return sequences
+
+
+def split_by_operator(
+    sequences: Sequence[LabelledSequence],
+    validation: float = 0.15,
+    test: float = 0.15,
+    seed: int = 0,
+) -> tuple[list[LabelledSequence], list[LabelledSequence], list[LabelledSequence]]:
+    """(train, validation, test) with disjoint operators (at least one operator in each
+    non-empty part; fractions are of the operators, not of the samples)."""
+    operators = sorted({s.operator for s in sequences})
+    if len(operators) < 3 and (validation > 0 or test > 0):
+        raise ConfigError(f"a split by operator needs at least 3 operators, got {len(operators)}")
+    rng = np.random.default_rng(seed)
+    order = [operators[i] for i in rng.permutation(len(operators))]
+    n_val = max(1, round(validation * len(order))) if validation > 0 else 0
+    n_test = max(1, round(test * len(order))) if test > 0 else 0
+    val_ops, test_ops = set(order[:n_val]), set(order[n_val : n_val + n_test])
+    train = [s for s in sequences if s.operator not in val_ops | test_ops]
+    return (
+        train,
+        [s for s in sequences if s.operator in val_ops],
+        [s for s in sequences if s.operator in test_ops],
+    )
+
+
+def normalisation(sequences: Sequence[LabelledSequence]) -> tuple[np.ndarray, np.ndarray]:
+    """Mean and standard deviation (6,) of the features over ``sequences`` (std floored
+    at 1e-6 so a constant feature cannot divide by zero)."""
+    rows = np.concatenate([s.features for s in sequences])
+    return rows.mean(axis=0), np.maximum(rows.std(axis=0), 1e-6)
+
+
+def training_chunks(
+    sequences: Sequence[LabelledSequence], length: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Non-overlapping chunks (B, length, 6) and their labels (B, length) cut from every
+    sequence at a random phase (a new one each epoch); the LSTM starts each chunk from a
+    zero state, as it starts each recording online."""
+    xs, ys = [], []
+    for s in sequences:
+        n = len(s.t)
+        if n < length:
+            continue
+        start = int(rng.integers(0, n % length + 1))
+        count = (n - start) // length
+        idx = start + np.arange(count * length).reshape(count, length)
+        xs.append(s.features[idx])
+        ys.append(s.labels[idx])
+    if not xs:
+        raise ConfigError(f"no sequence is as long as one training chunk ({length} samples)")
+    return np.concatenate(xs), np.concatenate(ys)

@@ -1,0 +1,205 @@
+"""Training of the action LSTM (SPEC section 4) with torch.
+
+The model: one LSTM layer (hidden 30) over the normalised feature rows and a per-step
+linear head to the 7 classes. Loss per labelled step: ``mse`` (the paper's choice),
+‖softmax(z_t) − onehot(y_t)‖²; or ``ce``, cross-entropy. Adam. Training sequences are
+non-overlapping chunks of ``chunk_seconds`` cut at a new random phase every epoch, each
+started from a zero state as a recording starts online, so the online classifier
+(stateful from the start of the recording) sees the conditions it was trained in. The
+epoch kept is the one with the best validation core accuracy (operators disjoint from
+training).
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from qp_bimanual.actions import ACTION_LABELS
+from qp_bimanual.classifier.checkpoint import HIDDEN_SIZE, ModelCheckpoint
+from qp_bimanual.classifier.dataset import (
+    UNLABELLED,
+    LabelledSequence,
+    normalisation,
+    training_chunks,
+)
+from qp_bimanual.classifier.evaluate import evaluate_sequences
+from qp_bimanual.classifier.lstm import LSTMWeights
+from qp_bimanual.deps import require
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.features import N_FEATURES, FeatureConfig
+
+LOSSES = ("mse", "ce")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (validated).
+
+    Attributes:
+        epochs: passes over the training chunks.
+        loss: ``mse`` (paper) or ``ce``.
+        learning_rate: Adam step size.
+        batch_size: chunks per step.
+        chunk_seconds: training sequence length [s].
+        window_seconds: ω, the vote window [s] (SPEC: about one second).
+        rate_hz: the data's sampling rate (sets ω and the chunk length in steps).
+        seed: torch and NumPy seed.
+        threads: torch CPU threads.
+    """
+
+    epochs: int = 30
+    loss: str = "mse"
+    learning_rate: float = 5e-3
+    batch_size: int = 32
+    chunk_seconds: float = 8.0
+    window_seconds: float = 1.0
+    rate_hz: float = 100.0
+    seed: int = 0
+    threads: int = 2
+
+    def __post_init__(self) -> None:
+        if self.loss not in LOSSES:
+            raise ConfigError(f"TrainConfig.loss must be one of {LOSSES}, got {self.loss!r}")
+        for name in ("epochs", "batch_size", "threads"):
+            if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
+                raise ConfigError(f"TrainConfig.{name} must be an integer >= 1")
+        for name in ("learning_rate", "chunk_seconds", "window_seconds", "rate_hz"):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"TrainConfig.{name} must be > 0, got {value!r}")
+
+    @property
+    def window(self) -> int:
+        return max(1, round(self.window_seconds * self.rate_hz))
+
+    @property
+    def chunk_length(self) -> int:
+        return max(self.window, round(self.chunk_seconds * self.rate_hz))
+
+
+def _model(torch: object) -> object:
+    nn = torch.nn
+
+    class ActionLSTM(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.lstm = nn.LSTM(N_FEATURES, HIDDEN_SIZE, batch_first=True)
+            self.head = nn.Linear(HIDDEN_SIZE, len(ACTION_LABELS))
+
+        def forward(self, x: object) -> object:
+            out, _ = self.lstm(x)
+            return self.head(out)
+
+    return ActionLSTM()
+
+
+def _export(model: object) -> LSTMWeights:
+    lstm, head = model.lstm, model.head
+
+    def np_(tensor: object) -> np.ndarray:
+        return tensor.detach().double().numpy().copy()
+
+    return LSTMWeights(
+        w_ih=np_(lstm.weight_ih_l0),
+        w_hh=np_(lstm.weight_hh_l0),
+        b=np_(lstm.bias_ih_l0) + np_(lstm.bias_hh_l0),
+        w_out=np_(head.weight),
+        b_out=np_(head.bias),
+    )
+
+
+def train(
+    train_set: Sequence[LabelledSequence],
+    validation_set: Sequence[LabelledSequence],
+    config: TrainConfig | None = None,
+    feature_config: FeatureConfig | None = None,
+    progress: bool = False,
+) -> ModelCheckpoint:
+    """Train and return the checkpoint of the best validation epoch (its ``metrics``
+    hold that epoch's validation metrics and the training history)."""
+    config = config or TrainConfig()
+    torch = require("torch", "training the action classifier")
+    torch.manual_seed(config.seed)
+    torch.set_num_threads(config.threads)
+    rng = np.random.default_rng(config.seed)
+    mean, std = normalisation(train_set)
+    model = _model(torch)
+    optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    feature_config = feature_config or FeatureConfig()
+    best: tuple[float, dict, dict] | None = None
+    history = []
+    epochs = range(config.epochs)
+    if progress:
+        from tqdm import tqdm
+
+        epochs = tqdm(epochs, unit="epoch", desc="training")
+    started = time.perf_counter()
+    for epoch in epochs:
+        x, y = training_chunks(train_set, config.chunk_length, rng)
+        x = torch.from_numpy(((x - mean) / std).astype(np.float32))
+        y = torch.from_numpy(y.astype(np.int64))
+        order = torch.from_numpy(rng.permutation(len(x)))
+        model.train()
+        losses = []
+        for start in range(0, len(x), config.batch_size):
+            batch = order[start : start + config.batch_size]
+            logits = model(x[batch])
+            target = y[batch]
+            mask = target != UNLABELLED
+            if not bool(mask.any()):
+                continue
+            if config.loss == "ce":
+                loss = torch.nn.functional.cross_entropy(logits[mask], target[mask])
+            else:
+                onehot = torch.nn.functional.one_hot(target[mask], len(ACTION_LABELS))
+                loss = ((torch.softmax(logits[mask], -1) - onehot) ** 2).sum(-1).mean()
+            optimiser.zero_grad()
+            loss.backward()
+            optimiser.step()
+            losses.append(loss.item())
+        checkpoint = _checkpoint(model, mean, std, config, feature_config, {})
+        metrics = evaluate_sequences(checkpoint, validation_set) if validation_set else {}
+        score = metrics.get("core_accuracy", -float(np.mean(losses)))
+        history.append(
+            {"epoch": epoch + 1, "loss": float(np.mean(losses)), "validation_core_accuracy": score}
+        )
+        if progress:
+            epochs.set_postfix(loss=f"{np.mean(losses):.4f}", val_core=f"{score:.3f}")
+        if best is None or score > best[0]:
+            best = (score, copy.deepcopy(model.state_dict()), metrics)
+    model.load_state_dict(best[1])
+    metrics = {
+        "validation": best[2],
+        "history": history,
+        "train_seconds": time.perf_counter() - started,
+        "train_recordings": len(train_set),
+        "train_operators": sorted({s.operator for s in train_set}),
+        "validation_operators": sorted({s.operator for s in validation_set}),
+    }
+    return _checkpoint(model, mean, std, config, feature_config, metrics)
+
+
+def _checkpoint(
+    model: object,
+    mean: np.ndarray,
+    std: np.ndarray,
+    config: TrainConfig,
+    feature_config: FeatureConfig,
+    metrics: dict,
+) -> ModelCheckpoint:
+    return ModelCheckpoint(
+        weights=_export(model),
+        feature_mean=mean,
+        feature_std=std,
+        window=config.window,
+        rate_hz=config.rate_hz,
+        feature_config=feature_config,
+        train_config=asdict(config),
+        metrics=metrics,
+    )

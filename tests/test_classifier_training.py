@@ -1,0 +1,92 @@
+"""Classifier data, training and evaluation: split by operator, metrics by hand, and a
+tiny training run that learns clearly above chance."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qp_bimanual.actions import LABEL_INDEX
+from qp_bimanual.classifier.dataset import (
+    UNLABELLED,
+    LabelledSequence,
+    label_indices,
+    normalisation,
+    sequence_from_trajectory,
+    split_by_operator,
+    training_chunks,
+)
+from qp_bimanual.classifier.evaluate import _near_change, evaluate_sequences, sequence_events
+from qp_bimanual.classifier.train import TrainConfig, train
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.input import ScriptedBimanualSource
+
+
+def _seq(operator: str, n: int = 50) -> LabelledSequence:
+    t = np.arange(n) / 100.0
+    return LabelledSequence(
+        operator, operator, t, np.random.default_rng(0).normal(size=(n, 6)), np.zeros(n, dtype=int)
+    )
+
+
+def test_split_keeps_operators_disjoint() -> None:
+    """Train, validation and test share no operator, and together hold every sequence."""
+    seqs = [_seq(f"op{i % 7}") for i in range(21)]
+    train_set, val, test = split_by_operator(seqs, 0.2, 0.2, seed=3)
+    ops = [{s.operator for s in part} for part in (train_set, val, test)]
+    assert all(ops) and not (ops[0] & ops[1] or ops[0] & ops[2] or ops[1] & ops[2])
+    assert len(train_set) + len(val) + len(test) == 21
+    with pytest.raises(ConfigError, match="at least 3 operators"):
+        split_by_operator([_seq("a"), _seq("b")])
+
+
+def test_labels_and_chunks() -> None:
+    """Unknown labels fail clearly; unlabelled samples map to −1; chunks keep rows and
+    labels aligned."""
+    assert label_indices(["null", None, "fixed_offset"], 3, "x").tolist() == [6, UNLABELLED, 0]
+    with pytest.raises(ConfigError, match="unknown label 'juggling'"):
+        label_indices(["juggling"], 1, "x")
+    s = _seq("a", 95)
+    s.labels[:] = np.arange(95) % 7
+    x, y = training_chunks([s], 30, np.random.default_rng(0))
+    assert x.shape == (3, 30, 6) and y.shape == (3, 30)
+    for chunk, labels in zip(x, y):
+        i = int(np.flatnonzero((s.features == chunk[0]).all(axis=1))[0])
+        np.testing.assert_array_equal(labels, s.labels[i : i + 30])
+    mean, std = normalisation([s])
+    np.testing.assert_allclose(mean, s.features.mean(axis=0))
+
+
+def test_event_metrics_on_a_hand_made_sequence() -> None:
+    """Onset latency, missed onsets and false switches are counted as defined."""
+    t = np.arange(500) / 100.0
+    truth = np.full(500, LABEL_INDEX["null"])
+    truth[100:300] = LABEL_INDEX["fixed_offset"]  # onset at 1.00 s
+    truth[400:] = LABEL_INDEX["self_handover"]  # onset at 4.00 s, never recognised
+    decision = np.full(500, LABEL_INDEX["null"])
+    decision[130:300] = LABEL_INDEX["fixed_offset"]  # 0.30 s late
+    decision[200:210] = LABEL_INDEX["left_hand_fixed"]  # a spurious flicker: 2 false switches
+    latencies, missed, false = sequence_events(t, truth, decision)
+    assert latencies[0] == pytest.approx(0.30) and len(latencies) == 2  # onset, return to null
+    assert missed == 1 and false == 2
+    near = _near_change(t, truth, 0.25)
+    assert near[100] and near[76] and not near[74] and not near[200]
+
+
+def test_tiny_training_run_learns_above_chance() -> None:
+    """A few epochs on scripted two-hand motion from 5 'operators' beat the majority
+    class clearly on a held-out one (CPU, a few seconds)."""
+    seqs = [
+        sequence_from_trajectory(
+            ScriptedBimanualSource(duration=40.0, seed=s).to_trajectory(100.0), f"op{s}"
+        )
+        for s in range(5)
+    ]
+    train_set, val, test = split_by_operator(seqs, 0.2, 0.2, seed=0)
+    checkpoint = train(train_set, val, TrainConfig(epochs=6, chunk_seconds=6.0))
+    metrics = evaluate_sequences(checkpoint, test)
+    labels = np.concatenate([s.labels for s in test])
+    majority = np.bincount(labels[labels >= 0]).max() / np.count_nonzero(labels >= 0)
+    assert metrics["frame_accuracy"] > majority + 0.1, (metrics["frame_accuracy"], majority)
+    assert len(checkpoint.metrics["history"]) == 6
+    assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
