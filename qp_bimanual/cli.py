@@ -1,4 +1,5 @@
-"""Command line: ``qp-bimanual demo | replay | bench | modes | robots``."""
+"""Command line: ``qp-bimanual demo | replay | bench | modes | train | evaluate-classifier |
+robots``."""
 
 from __future__ import annotations
 
@@ -167,6 +168,88 @@ def cmd_modes(args: argparse.Namespace) -> int:
     return 0 if targets_met(results) else 1
 
 
+def _data_rate_hz(sequences) -> float:
+    """Median sampling rate [Hz] of labelled sequences."""
+    import numpy as np
+
+    steps = np.concatenate([np.diff(s.t) for s in sequences if len(s.t) > 1])
+    return float(1.0 / np.median(steps))
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import dataclasses
+
+    from qp_bimanual.classifier.dataset import load_sequences, split_by_operator
+    from qp_bimanual.classifier.evaluate import evaluate_sequences
+    from qp_bimanual.classifier.train import TrainConfig, train
+    from qp_bimanual.features import FeatureConfig
+
+    feature_config = FeatureConfig(args.dominant)
+    sequences = load_sequences(args.data, feature_config)
+    train_set, validation, test = split_by_operator(
+        sequences, args.validation_fraction, args.test_fraction, seed=args.seed
+    )
+    config = TrainConfig(
+        epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=_data_rate_hz(sequences)
+    )
+    print(
+        f"training on {len(train_set)} recordings ({len({s.operator for s in train_set})} "
+        f"operators), validating on {len({s.operator for s in validation})} operators, "
+        f"testing on {len({s.operator for s in test})} held-out operators",
+        file=sys.stderr,
+    )
+    checkpoint = train(train_set, validation, config, feature_config, progress=True)
+    if test:
+        metrics = dict(checkpoint.metrics)
+        metrics["test"] = evaluate_sequences(checkpoint, test)
+        metrics["test_operators"] = sorted({s.operator for s in test})
+        checkpoint = dataclasses.replace(checkpoint, metrics=metrics)
+    path = checkpoint.save(args.out)
+    scores = checkpoint.metrics.get("test") or checkpoint.metrics["validation"]
+    print(
+        f"model written to {path}: core accuracy {scores['core_accuracy']:.3f}, macro-F1 "
+        f"{scores['macro_f1']:.3f} on {'held-out test' if test else 'validation'} operators"
+    )
+    return 0
+
+
+def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+    from qp_bimanual.classifier.dataset import load_sequences
+    from qp_bimanual.classifier.evaluate import decide, evaluate_sequences
+
+    checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
+    sequences = load_sequences(args.paths, checkpoint.feature_config)
+    metrics = evaluate_sequences(checkpoint, sequences)
+    metrics["model"] = str(args.model or DEFAULT_MODEL)
+    if args.plots:
+        from qp_bimanual.classifier.plots import plot_confusion, plot_timeline
+
+        out = Path(args.plots)
+        out.mkdir(parents=True, exist_ok=True)
+        written = [str(plot_confusion(metrics["confusion"], out / "confusion.png"))]
+        for k, sequence in enumerate(sequences[: args.timelines]):
+            decisions = np.asarray(decide(checkpoint, sequence))
+            written.append(str(plot_timeline(sequence, decisions, out / f"timeline_{k}.png")))
+        metrics["plots"] = written
+    text = json.dumps(metrics, indent=2)
+    if args.json == "-":
+        print(text)
+        return 0
+    if args.json:
+        Path(args.json).write_text(text + "\n")
+    latency = metrics["onset_latency_ms"]
+    print(
+        f"{metrics['recordings']} recordings, {metrics['minutes']:.1f} min: frame accuracy "
+        f"{metrics['frame_accuracy']:.3f}, core accuracy {metrics['core_accuracy']:.3f}, "
+        f"macro-F1 {metrics['macro_f1']:.3f}, onset latency median {latency['median']:.0f} ms "
+        f"(p90 {latency['p90']:.0f}), false switches {metrics['false_switches_per_min']:.2f}/min"
+    )
+    return 0
+
+
 def cmd_robots(args: argparse.Namespace) -> int:
     from qp_bimanual.robot import available_robots, load_description
 
@@ -225,6 +308,27 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
     modes.add_argument("--json", metavar="PATH", help="write results as JSON ('-' = stdout only)")
     modes.set_defaults(func=cmd_modes)
+
+    tr = sub.add_parser("train", help="train the action classifier on labelled recordings")
+    tr.add_argument("--data", nargs="+", required=True, help="labelled files or folders")
+    tr.add_argument("--out", required=True, help="model file to write (.npz)")
+    tr.add_argument("--epochs", type=int, default=30)
+    tr.add_argument("--loss", choices=("mse", "ce"), default="mse", help="default mse (paper)")
+    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--dominant", choices=("right", "left"), default="right")
+    tr.add_argument("--validation-fraction", type=float, default=0.15, help="of the operators")
+    tr.add_argument("--test-fraction", type=float, default=0.15, help="of the operators")
+    tr.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser(
+        "evaluate-classifier", help="accuracy, F1, latency and false switches on labelled data"
+    )
+    ev.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
+    ev.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    ev.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' = stdout)")
+    ev.add_argument("--plots", metavar="DIR", help="write confusion.png and timeline_*.png")
+    ev.add_argument("--timelines", type=int, default=2, help="recordings to plot (default 2)")
+    ev.set_defaults(func=cmd_evaluate_classifier)
 
     robots = sub.add_parser("robots", help="list the bundled robots")
     robots.set_defaults(func=cmd_robots)

@@ -133,3 +133,31 @@ def test_modes_json_reports_on_and_off(capsys) -> None:
     assert entry["on"]["held_ee_drift_mm"] <= 2.0 < entry["off"]["held_ee_drift_mm"]
     assert entry["targets"]["held_ee_drift_mm"]["met"] is True
     assert main(["modes", "--modes", "juggling"]) == 2  # unknown experiment: clear error
+
+
+def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
+    """`train` writes a model from labelled files; `evaluate-classifier` reports the
+    documented metrics and writes the plots."""
+    data = tmp_path / "data"
+    data.mkdir()
+    for seed in range(5):
+        trajectory = ScriptedBimanualSource(duration=20.0, seed=seed).to_trajectory(100.0)
+        write_trajectory(data / f"operator_{seed}.csv", trajectory)
+    model = tmp_path / "model.npz"
+    args = ["train", "--data", str(data), "--out", str(model), "--epochs", "2"]
+    assert main([*args, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0
+    assert model.is_file()
+    capsys.readouterr()
+    plots = tmp_path / "plots"
+    args = ["evaluate-classifier", str(data), "--model", str(model), "--json", "-"]
+    assert main([*args, "--plots", str(plots)]) == 0
+    metrics = json.loads(capsys.readouterr().out)
+    for key in ("frame_accuracy", "core_accuracy", "macro_f1", "per_class", "confusion",
+                "onset_latency_ms", "false_switches_per_min"):  # fmt: skip
+        assert key in metrics
+    assert np.array(metrics["confusion"]).shape == (7, 7)
+    assert (plots / "confusion.png").stat().st_size > 1000
+    assert (plots / "timeline_0.png").stat().st_size > 1000
+    missing = ["evaluate-classifier", str(data), "--model", str(tmp_path / "none.npz")]
+    assert main(missing) == 2
+    assert "no such model file" in capsys.readouterr().err

@@ -18,6 +18,8 @@ from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import N_FEATURES, FeatureConfig
 
 CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/1"
+# The model shipped with the package (trained on simulated operators; see the README).
+DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "action_lstm.npz"
 HIDDEN_SIZE = 30  # SPEC section 4
 _ARRAYS = ("w_ih", "w_hh", "b", "w_out", "b_out", "feature_mean", "feature_std")
 
