@@ -1,5 +1,5 @@
-"""Command line: ``qp-bimanual demo | replay | bench | modes | train | evaluate-classifier |
-robots``."""
+"""Command line: ``qp-bimanual demo | replay | bench | modes | generate-data | train |
+evaluate-classifier | robots``."""
 
 from __future__ import annotations
 
@@ -168,6 +168,17 @@ def cmd_modes(args: argparse.Namespace) -> int:
     return 0 if targets_met(results) else 1
 
 
+def cmd_generate_data(args: argparse.Namespace) -> int:
+    from qp_bimanual.input.simulated_operator import MANIFEST_NAME, generate_dataset
+
+    paths = generate_dataset(args.out, args.operators, args.minutes, args.seed, args.rate)
+    print(
+        f"{len(paths)} simulated operators x {args.minutes:g} min at {args.rate:g} Hz written "
+        f"to {args.out} (labelled CSVs, {MANIFEST_NAME})"
+    )
+    return 0
+
+
 def _data_rate_hz(sequences) -> float:
     """Median sampling rate [Hz] of labelled sequences."""
     import numpy as np
@@ -308,6 +319,16 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
     modes.add_argument("--json", metavar="PATH", help="write results as JSON ('-' = stdout only)")
     modes.set_defaults(func=cmd_modes)
+
+    gd = sub.add_parser(
+        "generate-data", help="labelled two-hand motion of simulated operators (SPEC section 9)"
+    )
+    gd.add_argument("--operators", type=int, required=True, help="simulated people")
+    gd.add_argument("--minutes", type=float, default=3.0, help="per operator (default 3)")
+    gd.add_argument("--seed", type=int, default=0)
+    gd.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz (default 100)")
+    gd.add_argument("--out", required=True, help="output folder")
+    gd.set_defaults(func=cmd_generate_data)
 
     tr = sub.add_parser("train", help="train the action classifier on labelled recordings")
     tr.add_argument("--data", nargs="+", required=True, help="labelled files or folders")

@@ -136,13 +136,12 @@ def test_modes_json_reports_on_and_off(capsys) -> None:
 
 
 def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
-    """`train` writes a model from labelled files; `evaluate-classifier` reports the
-    documented metrics and writes the plots."""
+    """`generate-data` writes labelled simulated operators; `train` writes a model from
+    them; `evaluate-classifier` reports the documented metrics and writes the plots."""
     data = tmp_path / "data"
-    data.mkdir()
-    for seed in range(5):
-        trajectory = ScriptedBimanualSource(duration=20.0, seed=seed).to_trajectory(100.0)
-        write_trajectory(data / f"operator_{seed}.csv", trajectory)
+    args = ["generate-data", "--operators", "5", "--minutes", "0.4", "--out", str(data)]
+    assert main(args) == 0
+    assert len(list(data.glob("*.csv"))) == 5 and (data / "manifest.json").is_file()
     model = tmp_path / "model.npz"
     args = ["train", "--data", str(data), "--out", str(model), "--epochs", "2"]
     assert main([*args, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0

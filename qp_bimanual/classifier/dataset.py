@@ -2,9 +2,9 @@
 split by operator, normalisation statistics, training chunks.
 
 Any SPEC section 9 file with a ``label`` column works. The operator of a file (for the
-disjoint-people split) is taken from ``manifest.json`` beside it when there is one
-(``{"files": [{"file": name, "operator": id}, ...]}``, as ``generate-data`` writes), and
-is the file's stem otherwise (one operator per file).
+disjoint-people split) is taken from the ``manifest.json`` that ``generate-data`` writes
+beside its files (``"operator_records": [{"id": ..., "file": ...}, ...]``) when there is
+one, and is the file's stem otherwise (one operator per file).
 """
 
 from __future__ import annotations
@@ -102,7 +102,7 @@ def _operators_from_manifest(folder: Path) -> dict[str, str]:
         return {}
     try:
         data = json.loads(manifest.read_text())
-        return {str(e["file"]): str(e["operator"]) for e in data.get("files", [])}
+        return {str(e["file"]): f"operator_{e['id']}" for e in data.get("operator_records", [])}
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ConfigError(f"{manifest}: unreadable manifest ({exc})") from exc
 

@@ -1,5 +1,13 @@
-"""Hand input: trajectory files (SPEC section 9), file replay and the scripted demo source."""
+"""Hand input: trajectory files (SPEC section 9), file replay, the scripted demo source and
+the simulated operator (labelled, human-like motion for training and scenarios)."""
 
+from qp_bimanual.input.simulated_operator import (
+    GeneratorConfig,
+    OperatorStyle,
+    SimulatedOperator,
+    SimulatedOperatorSource,
+    generate_dataset,
+)
 from qp_bimanual.input.sources import SCRIPT_PERIOD, ReplaySource, ScriptedBimanualSource, min_jerk
 from qp_bimanual.input.trajectory_file import (
     HAND_COLUMNS,
@@ -15,6 +23,11 @@ from qp_bimanual.input.trajectory_file import (
 )
 
 __all__ = [
+    "GeneratorConfig",
+    "OperatorStyle",
+    "SimulatedOperator",
+    "SimulatedOperatorSource",
+    "generate_dataset",
     "HAND_COLUMNS",
     "LABEL_COLUMN",
     "NPZ_ARRAYS",
