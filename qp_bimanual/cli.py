@@ -184,7 +184,7 @@ def _data_rate_hz(sequences) -> float:
     import numpy as np
 
     steps = np.concatenate([np.diff(s.t) for s in sequences if len(s.t) > 1])
-    return float(1.0 / np.median(steps))
+    return round(float(1.0 / np.median(steps)), 3)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -333,7 +333,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr = sub.add_parser("train", help="train the action classifier on labelled recordings")
     tr.add_argument("--data", nargs="+", required=True, help="labelled files or folders")
     tr.add_argument("--out", required=True, help="model file to write (.npz)")
-    tr.add_argument("--epochs", type=int, default=30)
+    tr.add_argument("--epochs", type=int, default=50)
     tr.add_argument("--loss", choices=("mse", "ce"), default="mse", help="default mse (paper)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--dominant", choices=("right", "left"), default="right")

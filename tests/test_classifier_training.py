@@ -90,3 +90,17 @@ def test_tiny_training_run_learns_above_chance() -> None:
     assert metrics["frame_accuracy"] > majority + 0.1, (metrics["frame_accuracy"], majority)
     assert len(checkpoint.metrics["history"]) == 6
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
+
+
+def test_shipped_model_recognises_unseen_simulated_operators(tmp_path) -> None:
+    """The default model ships with the package, loads, and recognises the actions of
+    simulated operators it has never seen (loose bound: the README has the real scores)."""
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+    from qp_bimanual.classifier.dataset import load_sequences
+    from qp_bimanual.input import generate_dataset
+
+    checkpoint = load_checkpoint(DEFAULT_MODEL)
+    assert checkpoint.metrics["test"]["core_accuracy"] > 0.9
+    generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345)
+    metrics = evaluate_sequences(checkpoint, load_sequences([tmp_path]))
+    assert metrics["core_accuracy"] > 0.85, metrics["core_accuracy"]

@@ -47,18 +47,21 @@ class TrainConfig:
         learning_rate: Adam step size.
         batch_size: chunks per step.
         chunk_seconds: training sequence length [s].
-        window_seconds: ω, the vote window [s] (SPEC: about one second).
+        window_seconds: ω, the vote window [s]. The SPEC suggests about one second; a
+            1 s vote cannot meet the ≤ 250 ms onset latency (the vote needs about half
+            its window to turn: measured 540 ms, and 83 % core accuracy, against 190 ms
+            and 97 % for 0.3 s on the same model and held-out operators), so 0.3 s.
         rate_hz: the data's sampling rate (sets ω and the chunk length in steps).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
 
-    epochs: int = 30
+    epochs: int = 50
     loss: str = "mse"
     learning_rate: float = 5e-3
     batch_size: int = 32
     chunk_seconds: float = 8.0
-    window_seconds: float = 1.0
+    window_seconds: float = 0.3
     rate_hz: float = 100.0
     seed: int = 0
     threads: int = 2
