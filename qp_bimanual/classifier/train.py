@@ -49,8 +49,9 @@ class TrainConfig:
         chunk_seconds: training sequence length [s].
         window_seconds: ω, the vote window [s]. The SPEC suggests about one second; a
             1 s vote cannot meet the ≤ 250 ms onset latency (the vote needs about half
-            its window to turn: measured 540 ms, and 83 % core accuracy, against 190 ms
-            and 97 % for 0.3 s on the same model and held-out operators), so 0.3 s.
+            its window to turn: the shipped model with a 1 s vote has 550 ms median
+            latency and 79.6 % core accuracy, against 210 ms and 95.5 % with 0.3 s, on
+            the same held-out operators), so 0.3 s.
         rate_hz: the data's sampling rate (sets ω and the chunk length in steps).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
