@@ -104,3 +104,14 @@ def test_shipped_model_recognises_unseen_simulated_operators(tmp_path) -> None:
     generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345)
     metrics = evaluate_sequences(checkpoint, load_sequences([tmp_path]))
     assert metrics["core_accuracy"] > 0.85, metrics["core_accuracy"]
+
+
+def test_unlabelled_data_is_refused_clearly() -> None:
+    """Training or evaluating on recordings without labels fails with a clear error."""
+    unlabelled = [_seq(f"op{i}") for i in range(3)]
+    for s in unlabelled:
+        s.labels[:] = UNLABELLED
+    with pytest.raises(ConfigError, match="no labelled samples"):
+        train(unlabelled, [], TrainConfig(epochs=1))
+    with pytest.raises(ConfigError, match="no labelled samples"):
+        evaluate_sequences(None, unlabelled)

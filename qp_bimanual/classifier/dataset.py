@@ -148,6 +148,18 @@ def split_by_operator(
     )
 
 
+def require_labels(sequences: Sequence[LabelledSequence], purpose: str) -> None:
+    """Raise a clear error unless ``sequences`` hold at least one labelled sample."""
+    if not sequences:
+        raise ConfigError(f"{purpose}: no recordings")
+    if all(np.all(s.labels == UNLABELLED) for s in sequences):
+        names = ", ".join(s.name for s in sequences[:3])
+        raise ConfigError(
+            f"{purpose}: no labelled samples in {names}{' ...' if len(sequences) > 3 else ''} "
+            "(the files need a 'label' column, SPEC section 9)"
+        )
+
+
 def normalisation(sequences: Sequence[LabelledSequence]) -> tuple[np.ndarray, np.ndarray]:
     """Mean and standard deviation (6,) of the features over ``sequences`` (std floored
     at 1e-6 so a constant feature cannot divide by zero)."""

@@ -25,7 +25,7 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier.checkpoint import ModelCheckpoint
-from qp_bimanual.classifier.dataset import UNLABELLED, LabelledSequence
+from qp_bimanual.classifier.dataset import UNLABELLED, LabelledSequence, require_labels
 from qp_bimanual.classifier.lstm import classify_sequence
 
 CHANGE_MARGIN = 0.25  # [s] excluded around ground-truth changes for core accuracy
@@ -89,7 +89,9 @@ def sequence_events(
 
 
 def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[LabelledSequence]) -> dict:
-    """The metrics above over ``sequences`` (JSON-ready)."""
+    """The metrics above over ``sequences`` (JSON-ready); unlabelled data raises
+    :class:`~qp_bimanual.errors.ConfigError`."""
+    require_labels(sequences, "evaluation")
     n_classes = len(ACTION_LABELS)
     confusion = np.zeros((n_classes, n_classes), dtype=int)
     core_hits = core_total = 0

@@ -26,6 +26,7 @@ from qp_bimanual.classifier.dataset import (
     UNLABELLED,
     LabelledSequence,
     normalisation,
+    require_labels,
     training_chunks,
 )
 from qp_bimanual.classifier.evaluate import evaluate_sequences
@@ -132,6 +133,7 @@ def train(
     torch.manual_seed(config.seed)
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
+    require_labels(train_set, "training")
     mean, std = normalisation(train_set)
     model = _model(torch)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
