@@ -1,7 +1,10 @@
-"""Per-tick cost of action inference: feature row (FeatureStream.update) and one
-classifier step (ActionClassifier.step: LSTM step, softmax, vote), median and p99 [µs].
+"""Per-sample cost of action inference, median and p99 [µs]: one classifier step
+(ActionClassifier.step: LSTM step, softmax, vote) and the whole update
+(ActionClassifier.update: model-clock resampling, feature row, the steps of the ticks the
+sample completes) for simulated-operator input at 100 Hz (one tick per sample) and 50 Hz
+(two ticks per sample).
 
-Usage: python benchmarks/bench_classifier.py [--model MODEL.npz] [--ticks 5000]
+Usage: python benchmarks/bench_classifier.py [--model MODEL.npz] [--samples 5000]
 (default: the shipped model, or random weights of the same shape if none is shipped).
 """
 
@@ -15,8 +18,8 @@ import numpy as np
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier import HIDDEN_SIZE, ActionClassifier, LSTMWeights, ModelCheckpoint
 from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
-from qp_bimanual.features import N_FEATURES, FeatureStream
-from qp_bimanual.input import ScriptedBimanualSource
+from qp_bimanual.features import N_FEATURES, ClockedFeatureStream
+from qp_bimanual.input import SimulatedOperatorSource
 
 
 def _random_model() -> ModelCheckpoint:
@@ -32,33 +35,39 @@ def _random_model() -> ModelCheckpoint:
     return ModelCheckpoint(weights, np.zeros(N_FEATURES), np.ones(N_FEATURES))
 
 
+def _timed(fn, items) -> np.ndarray:
+    clock = time.perf_counter
+    out = []
+    for item in items:
+        t0 = clock()
+        fn(item)
+        out.append((clock() - t0) * 1e6)
+    return np.array(out[100:])  # without the warm-up
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", default=None)
-    parser.add_argument("--ticks", type=int, default=5000)
+    parser.add_argument("--samples", type=int, default=5000)
     args = parser.parse_args()
     if args.model or DEFAULT_MODEL.is_file():
         checkpoint, source = load_checkpoint(args.model or DEFAULT_MODEL), "model"
     else:
         checkpoint, source = _random_model(), "random weights (no shipped model)"
-    classifier = ActionClassifier(checkpoint)
-    stream = FeatureStream(checkpoint.feature_config)
-    motion = ScriptedBimanualSource(duration=args.ticks / 100.0, seed=0)
-    frames = [motion.frame_at(k / 100.0) for k in range(args.ticks)]
-    feature_us, step_us = [], []
-    clock = time.perf_counter
-    for frame in frames:
-        t0 = clock()
-        row = stream.update(frame)
-        t1 = clock()
-        classifier.step(row)
-        t2 = clock()
-        feature_us.append((t1 - t0) * 1e6)
-        step_us.append((t2 - t1) * 1e6)
-    print(f"action inference, {args.ticks} ticks of the demo motion, {source}")
-    for name, values in (("features", feature_us), ("classifier step", step_us)):
-        v = np.array(values[100:])
-        print(f"{name:<16} median {np.median(v):6.1f} µs   p99 {np.percentile(v, 99):6.1f} µs")
+    rows = {}
+    for rate in (100.0, 50.0):
+        motion = SimulatedOperatorSource(duration=args.samples / rate, seed=0, rate_hz=rate)
+        frames = [motion.trajectory.frame(i) for i in range(args.samples)]
+        clock = ClockedFeatureStream(checkpoint.rate_hz, checkpoint.feature_config)
+        ticks = [row for frame in frames for _, row in clock.update(frame)]
+        classifier = ActionClassifier(checkpoint)
+        if rate == 100.0:
+            rows["step (one tick)"] = _timed(classifier.step, ticks)
+            classifier.reset()
+        rows[f"update, {rate:.0f} Hz input"] = _timed(classifier.update, frames)
+    print(f"action inference per sample, {args.samples} samples of a simulated operator, {source}")
+    for name, v in rows.items():
+        print(f"{name:<22} median {np.median(v):6.1f} µs   p99 {np.percentile(v, 99):6.1f} µs")
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Benchmark of the control tick: median and p99 per stage, per robot configuration.
 
-All configurations run in one process on the same scripted two-hand motion, taking
+All configurations run in one process on the same simulated-operator motion, taking
 turns in blocks of 500 ticks, so their ratios are measured side by side. Stages: ``retarget``,
 ``policy`` (assistance policy, including the self-handover NLP), ``arbitration`` (the
 NLP alone, on the ticks it runs), ``qp`` (placo solve, which includes the self-collision
@@ -71,7 +71,7 @@ class _Bench:
         seed: int,
     ) -> None:
         from qp_bimanual.controller import ControllerConfig, SharedController
-        from qp_bimanual.input.sources import ScriptedBimanualSource
+        from qp_bimanual.input import SimulatedOperatorSource
         from qp_bimanual.policy import AssistanceConfig
         from qp_bimanual.robot import load_robot
 
@@ -86,7 +86,7 @@ class _Bench:
             self.robot, ControllerConfig(self_collision=self_collision, assistance=assistance)
         )
         dt = self.controller.config.dt
-        source = ScriptedBimanualSource(duration=total_ticks * dt, seed=seed)
+        source = SimulatedOperatorSource(duration=total_ticks * dt, seed=seed)
         # Frames are generated up front: the source is not part of the tick.
         self.frames = [(k * dt, source.frame_at(k * dt)) for k in range(total_ticks)]
         self.k = 0

@@ -125,10 +125,11 @@ def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from qp_bimanual.input.sources import ScriptedBimanualSource
+    from qp_bimanual.input import SimulatedOperatorSource
 
-    source = ScriptedBimanualSource(duration=args.duration, seed=args.seed)
-    return _run(args, source, realtime=True, meta={"source": "scripted demo", "seed": args.seed})
+    source = SimulatedOperatorSource(duration=args.duration, seed=args.seed)
+    meta = {"source": "simulated operator", "seed": args.seed}
+    return _run(args, source, realtime=True, meta=meta)
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -169,22 +170,19 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 
 def cmd_generate_data(args: argparse.Namespace) -> int:
-    from qp_bimanual.input.simulated_operator import MANIFEST_NAME, generate_dataset
+    from qp_bimanual.input.simulated_operator import (
+        MANIFEST_NAME,
+        GeneratorConfig,
+        generate_dataset,
+    )
 
-    paths = generate_dataset(args.out, args.operators, args.minutes, args.seed, args.rate)
+    config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
+    paths = generate_dataset(args.out, args.operators, args.minutes, args.seed, args.rate, config)
     print(
         f"{len(paths)} simulated operators x {args.minutes:g} min at {args.rate:g} Hz written "
         f"to {args.out} (labelled CSVs, {MANIFEST_NAME})"
     )
     return 0
-
-
-def _data_rate_hz(sequences) -> float:
-    """Median sampling rate [Hz] of labelled sequences."""
-    import numpy as np
-
-    steps = np.concatenate([np.diff(s.t) for s in sequences if len(s.t) > 1])
-    return round(float(1.0 / np.median(steps)), 3)
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -196,13 +194,11 @@ def cmd_train(args: argparse.Namespace) -> int:
     from qp_bimanual.features import FeatureConfig
 
     feature_config = FeatureConfig(args.dominant)
-    sequences = load_sequences(args.data, feature_config)
+    sequences = load_sequences(args.data, args.rate, feature_config)
     train_set, validation, test = split_by_operator(
         sequences, args.validation_fraction, args.test_fraction, seed=args.seed
     )
-    config = TrainConfig(
-        epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=_data_rate_hz(sequences)
-    )
+    config = TrainConfig(epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=args.rate)
     print(
         f"training on {len(train_set)} recordings ({len({s.operator for s in train_set})} "
         f"operators), validating on {len({s.operator for s in validation})} operators, "
@@ -232,7 +228,7 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
     from qp_bimanual.classifier.evaluate import decide, evaluate_sequences
 
     checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
-    sequences = load_sequences(args.paths, checkpoint.feature_config)
+    sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config)
     metrics = evaluate_sequences(checkpoint, sequences)
     metrics["model"] = str(args.model or DEFAULT_MODEL)
     if args.plots:
@@ -281,11 +277,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="command", required=True)
 
-    demo = sub.add_parser("demo", help="the robot follows a scripted two-hand motion")
+    demo = sub.add_parser("demo", help="the robot follows a simulated operator's two hands")
     _add_robot_options(demo)
     _add_output_options(demo)
     demo.add_argument("--duration", type=float, default=20.0, help="seconds of motion (default 20)")
-    demo.add_argument("--seed", type=int, default=0, help="seed of the motion's tremor noise")
+    demo.add_argument(
+        "--seed", type=int, default=0, help="simulated operator and motion seed (default 0)"
+    )
     demo.set_defaults(func=cmd_demo)
 
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
@@ -327,6 +325,14 @@ def build_parser() -> argparse.ArgumentParser:
     gd.add_argument("--minutes", type=float, default=3.0, help="per operator (default 3)")
     gd.add_argument("--seed", type=int, default=0)
     gd.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz (default 100)")
+    gd.add_argument(
+        "--noise-scale",
+        type=float,
+        nargs=2,
+        default=(1.0, 1.0),
+        metavar=("LO", "HI"),
+        help="per-operator multiplier range of tremor and rotation noise (default 1 1)",
+    )
     gd.add_argument("--out", required=True, help="output folder")
     gd.set_defaults(func=cmd_generate_data)
 
@@ -337,6 +343,12 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--loss", choices=("mse", "ce"), default="mse", help="default mse (paper)")
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--dominant", choices=("right", "left"), default="right")
+    tr.add_argument(
+        "--rate",
+        type=float,
+        default=100.0,
+        help="model clock, Hz (default 100): recordings at any rate are resampled onto it",
+    )
     tr.add_argument("--validation-fraction", type=float, default=0.15, help="of the operators")
     tr.add_argument("--test-fraction", type=float, default=0.15, help="of the operators")
     tr.set_defaults(func=cmd_train)

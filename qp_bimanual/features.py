@@ -85,12 +85,7 @@ def compute_features(
     config = config or FeatureConfig()
     t = np.asarray(t, dtype=float)
     n = len(t)
-    if position.shape != (n, 2, 3) or quaternion.shape != (n, 2, 4):
-        raise ValueError(
-            f"compute_features: need position (N, 2, 3) and quaternion (N, 2, 4) for N = {n}, "
-            f"got {position.shape} and {quaternion.shape}"
-        )
-    ok = np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).all(axis=1)
+    ok = _valid_samples("compute_features", n, position, quaternion, valid)
     idx = np.flatnonzero(ok)
     out = np.zeros((n, N_FEATURES))
     if len(idx) == 0:
@@ -113,6 +108,22 @@ def compute_features(
     position_in_rows = np.cumsum(ok) - 1  # index into ``rows`` of the last valid sample
     out[has] = rows[position_in_rows[has]]
     return out
+
+
+def _valid_samples(
+    caller: str,
+    n: int,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    valid: np.ndarray | None,
+) -> np.ndarray:
+    """(N,) True where both hands are valid, after checking the array shapes."""
+    if position.shape != (n, 2, 3) or quaternion.shape != (n, 2, 4):
+        raise ValueError(
+            f"{caller}: need position (N, 2, 3) and quaternion (N, 2, 4) for N = {n}, "
+            f"got {position.shape} and {quaternion.shape}"
+        )
+    return np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).all(axis=1)
 
 
 class FeatureStream:
@@ -171,16 +182,131 @@ class FeatureStream:
         return self._row.copy()
 
 
+MAX_CLOCK_GAP = 0.25  # [s] a longer gap between valid samples re-anchors the clock
+
+
+class ClockedFeatureStream:
+    """Feature rows on a fixed model clock, whatever the input rate.
+
+    The LSTM's dynamics are per step, so a model trained at 100 Hz would see a 50 Hz
+    recording in slow motion. Valid samples are therefore resampled onto the clock
+    t₀ + k / ``rate_hz`` (t₀: the first valid sample): positions linearly, orientations
+    by slerp, q(s) = q_a ⊗ exp(s · log(q_a⁻¹ q_b)), between the two valid samples around
+    each tick. A sample at time t_b emits the ticks t_a < t_k ≤ t_b (none, one or
+    several), so the resampling is causal and adds no delay; at the model's own rate
+    every sample is exactly one tick. After a gap longer than :data:`MAX_CLOCK_GAP`
+    (tracking loss), the clock re-anchors at the next valid sample instead of emitting a
+    burst of interpolated ticks. :func:`clocked_features` is this stream run over a
+    whole recording, so batch and online results are identical.
+    """
+
+    def __init__(self, rate_hz: float, config: FeatureConfig | None = None) -> None:
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ConfigError(f"ClockedFeatureStream: rate_hz must be > 0, got {rate_hz!r}")
+        self.period = 1.0 / rate_hz  # [s]
+        self.features = FeatureStream(config)
+        self.reset()
+
+    def reset(self) -> None:
+        self.features.reset()
+        self._prev: tuple[float, list, list] | None = None  # last valid t, p, q
+        self._t0 = 0.0  # clock anchor [s]
+        self._k = 0  # next tick index
+
+    def update(self, frame: HandFrame) -> list[tuple[float, np.ndarray]]:
+        """(tick time [s], feature row (6,)) for every clock tick this sample completes."""
+        if not frame.all_valid:
+            return []
+        return self.update_arrays(frame.t, frame.position, frame.quaternion)
+
+    def update_arrays(
+        self, t: float, position: np.ndarray, quaternion: np.ndarray
+    ) -> list[tuple[float, np.ndarray]]:
+        """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
+        (2, 4) unit quaternions."""
+        p, q = position.tolist(), quaternion.tolist()
+        prev = self._prev
+        if prev is not None and not t > prev[0]:
+            return []
+        self._prev = (t, p, q)
+        if prev is None or t - prev[0] > MAX_CLOCK_GAP:
+            self._t0, self._k = t, 1
+            return [(t, self.features.update_arrays(t, position, quaternion))]
+        ta, pa, qa = prev
+        out = []
+        while (tk := self._t0 + self._k * self.period) <= t + 1e-9:
+            s = (tk - ta) / (t - ta)
+            if s >= 1.0 - 1e-9:  # the sample itself (exact at the model's own rate)
+                pk, qk = position, quaternion
+            else:
+                pk = np.array([[a + s * (b - a) for a, b in zip(*h)] for h in zip(pa, p)])
+                qk = np.array([_slerp(a, b, s) for a, b in zip(qa, q)])
+            out.append((tk, self.features.update_arrays(tk, pk, qk)))
+            self._k += 1
+        return out
+
+
+def clocked_features(
+    t: np.ndarray,
+    position: np.ndarray,
+    quaternion: np.ndarray,
+    rate_hz: float,
+    config: FeatureConfig | None = None,
+    valid: np.ndarray | None = None,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A recording's features on the model clock (see :class:`ClockedFeatureStream`):
+    (tick times (K,) [s], rows (K, 6), ``sample_tick`` (N,)), where ``sample_tick[i]`` is
+    the last tick emitted at or before sample i (−1 before the first)."""
+    n = len(t)
+    ok = _valid_samples("clocked_features", n, position, quaternion, valid)
+    stream = ClockedFeatureStream(rate_hz, config)
+    ticks: list[float] = []
+    rows: list[np.ndarray] = []
+    sample_tick = np.empty(n, dtype=int)
+    for i in range(n):
+        if ok[i]:
+            for tk, row in stream.update_arrays(float(t[i]), position[i], quaternion[i]):
+                ticks.append(tk)
+                rows.append(row)
+        sample_tick[i] = len(ticks) - 1
+    table = np.array(rows) if rows else np.zeros((0, N_FEATURES))
+    return np.array(ticks), table, sample_tick
+
+
+def _slerp(a: list[float], b: list[float], s: float) -> list[float]:
+    """a ⊗ exp(s · log(a⁻¹ b)) for unit quaternions (x, y, z, w), the short way round."""
+    ax, ay, az, aw = a
+    x, y, z, w = _relative(a, b)
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    norm = math.sqrt(x * x + y * y + z * z)
+    half = s * math.atan2(norm, w)  # s · (rotation angle / 2)
+    k = math.sin(half) / norm if norm > 1e-12 else s
+    x, y, z, w = k * x, k * y, k * z, math.cos(half)
+    return [
+        aw * x + ax * w + ay * z - az * y,
+        aw * y - ax * z + ay * w + az * x,
+        aw * z + ax * y - ay * x + az * w,
+        aw * w - ax * x - ay * y - az * z,
+    ]
+
+
 def _angle(a: list[float], b: list[float]) -> float:
     """‖log(a⁻¹ b)‖ [rad] for unit quaternions (x, y, z, w) given as floats."""
+    x, y, z, w = _relative(a, b)
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+
+
+def _relative(a: list[float], b: list[float]) -> tuple[float, float, float, float]:
+    """a⁻¹ ⊗ b for unit quaternions (x, y, z, w) given as floats, a⁻¹ = (−ax, −ay, −az, aw)."""
     ax, ay, az, aw = a
     bx, by, bz, bw = b
-    # a⁻¹ ⊗ b with a⁻¹ = (−ax, −ay, −az, aw)
-    x = aw * bx - ax * bw - ay * bz + az * by
-    y = aw * by + ax * bz - ay * bw - az * bx
-    z = aw * bz - ax * by + ay * bx - az * bw
-    w = aw * bw + ax * bx + ay * by + az * bz
-    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
+    return (
+        aw * bx - ax * bw - ay * bz + az * by,
+        aw * by + ax * bz - ay * bw - az * bx,
+        aw * bz - ax * by + ay * bx - az * bw,
+        aw * bw + ax * bx + ay * by + az * bz,
+    )
 
 
 # -- bilateral filter (SPEC eqs. 3–6) -----------------------------------------------------

@@ -31,7 +31,7 @@ from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import axis_angle_to_matrix, matrix_to_quat, pose_inverse, rotation_angle
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.input.sources import min_jerk
+from qp_bimanual.input.simulated_operator import min_jerk
 from qp_bimanual.policy import AssistanceConfig, AssistanceFlags
 from qp_bimanual.robot import DEFAULT_ROBOT, LoadedRobot, load_robot
 
@@ -96,7 +96,7 @@ def _rest(n: int, separation: float = HAND_SEPARATION) -> np.ndarray:
 
 def _ramp(t: np.ndarray, start: float, duration: float) -> np.ndarray:
     """Min-jerk 0 → 1 between ``start`` and ``start + duration`` [s]."""
-    return np.array([min_jerk(min(max((x - start) / duration, 0.0), 1.0)) for x in t])
+    return min_jerk((np.asarray(t) - start) / duration)
 
 
 def fixed_offset_script(seed: int, duration: float = 5.0) -> Script:

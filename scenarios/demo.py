@@ -1,8 +1,9 @@
-"""Scenario: the default robot follows a scripted two-hand motion in the meshcat viewer.
+"""Scenario: the default robot follows a simulated operator's two hands in the meshcat
+viewer.
 
-The motion: the right hand reaches out and back, the hands come together and part, then
-both hands circle together with some wrist rotation (tremor-like noise on top). Run from
-a checkout:
+The motion comes from the action generator (``qp_bimanual.input.simulated_operator``):
+with the default seed, 20 s of a two-handed carry, one hand holding while the other
+works, a handover and a reach, with tremor and postural drift. Run from a checkout:
 
     python scenarios/demo.py                 # live viewer (URL printed), 20 s real time
     python scenarios/demo.py --headless      # no viewer, faster than real time

@@ -85,6 +85,26 @@ def test_online_steps_equal_whole_sequence_inference() -> None:
     assert len(set(decisions.tolist())) > 1  # the test data does exercise several classes
 
 
+@pytest.mark.parametrize("rate", [50.0, 120.0])
+def test_online_update_equals_batch_decisions_at_any_input_rate(rate: float) -> None:
+    """ActionClassifier.update, one hand sample at a time at 50 or 120 Hz (with dropped
+    samples), gives at every sample the decision that evaluate.decide gives for the
+    recording resampled onto the model clock."""
+    from qp_bimanual.classifier.dataset import sequence_from_trajectory
+    from qp_bimanual.classifier.evaluate import decide
+    from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
+
+    ckpt = _random_checkpoint(window=5)
+    style = OperatorStyle.sample(np.random.default_rng(7), GeneratorConfig())
+    trajectory = SimulatedOperator(style, 7).generate(8.0, rate, drop_probability=0.05)
+    sequence = sequence_from_trajectory(trajectory, "op", ckpt.rate_hz, ckpt.feature_config)
+    expected = decide(ckpt, sequence)
+    online = ActionClassifier(ckpt)
+    got = [online.update(trajectory.frame(i))[0] for i in range(len(trajectory))]
+    assert got == [ACTION_LABELS[k] for k in expected]
+    assert len(set(got)) > 1
+
+
 def test_vote_is_the_mean_of_the_last_window_outputs() -> None:
     """The voted probabilities are the mean of the last ω per-step outputs (fewer at the
     start), and they sum to one."""

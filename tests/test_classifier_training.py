@@ -19,14 +19,15 @@ from qp_bimanual.classifier.dataset import (
 from qp_bimanual.classifier.evaluate import _near_change, evaluate_sequences, sequence_events
 from qp_bimanual.classifier.train import TrainConfig, train
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.input import ScriptedBimanualSource
+from qp_bimanual.input import SimulatedOperatorSource
 
 
 def _seq(operator: str, n: int = 50) -> LabelledSequence:
+    """A sequence at the model's own rate: one tick per sample, labels shared."""
     t = np.arange(n) / 100.0
-    return LabelledSequence(
-        operator, operator, t, np.random.default_rng(0).normal(size=(n, 6)), np.zeros(n, dtype=int)
-    )
+    labels = np.zeros(n, dtype=int)
+    features = np.random.default_rng(0).normal(size=(n, 6))
+    return LabelledSequence(operator, operator, t, features, labels, t, labels, np.arange(n))
 
 
 def test_split_keeps_operators_disjoint() -> None:
@@ -74,21 +75,19 @@ def test_event_metrics_on_a_hand_made_sequence() -> None:
 
 
 def test_tiny_training_run_learns_above_chance() -> None:
-    """A few epochs on scripted two-hand motion from 5 'operators' beat the majority
-    class clearly on a held-out one (CPU, a few seconds)."""
+    """A few epochs on 8 simulated operators (1 min each) beat the majority class clearly
+    on a held-out one (CPU, well under a minute)."""
     seqs = [
-        sequence_from_trajectory(
-            ScriptedBimanualSource(duration=40.0, seed=s).to_trajectory(100.0), f"op{s}"
-        )
-        for s in range(5)
+        sequence_from_trajectory(SimulatedOperatorSource(60.0, seed=s).trajectory, f"op{s}", 100.0)
+        for s in range(8)
     ]
-    train_set, val, test = split_by_operator(seqs, 0.2, 0.2, seed=0)
-    checkpoint = train(train_set, val, TrainConfig(epochs=6, chunk_seconds=6.0))
+    train_set, val, test = split_by_operator(seqs, 0.125, 0.125, seed=0)
+    checkpoint = train(train_set, val, TrainConfig(epochs=15, batch_size=8, chunk_seconds=6.0))
     metrics = evaluate_sequences(checkpoint, test)
-    labels = np.concatenate([s.labels for s in test])
+    labels = np.concatenate([s.sample_labels for s in test])
     majority = np.bincount(labels[labels >= 0]).max() / np.count_nonzero(labels >= 0)
     assert metrics["frame_accuracy"] > majority + 0.1, (metrics["frame_accuracy"], majority)
-    assert len(checkpoint.metrics["history"]) == 6
+    assert len(checkpoint.metrics["history"]) == 15
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
 
 
@@ -102,7 +101,8 @@ def test_shipped_model_recognises_unseen_simulated_operators(tmp_path) -> None:
     checkpoint = load_checkpoint(DEFAULT_MODEL)
     assert checkpoint.metrics["test"]["core_accuracy"] > 0.9
     generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345)
-    metrics = evaluate_sequences(checkpoint, load_sequences([tmp_path]))
+    sequences = load_sequences([tmp_path], checkpoint.rate_hz, checkpoint.feature_config)
+    metrics = evaluate_sequences(checkpoint, sequences)
     assert metrics["core_accuracy"] > 0.85, metrics["core_accuracy"]
 
 

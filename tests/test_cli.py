@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from qp_bimanual.cli import main
-from qp_bimanual.input import REQUIRED_COLUMNS, ScriptedBimanualSource, write_trajectory
+from qp_bimanual.input import REQUIRED_COLUMNS, SimulatedOperatorSource, write_trajectory
 from qp_bimanual.recorder import read_recording
 
 SUMMARY_KEYS = {
@@ -23,14 +23,12 @@ SUMMARY_KEYS = {
 @pytest.fixture(scope="module")
 def demo_file(tmp_path_factory) -> Path:
     path = tmp_path_factory.mktemp("traj") / "demo.csv"
-    write_trajectory(
-        path, ScriptedBimanualSource(duration=4.0, seed=3).to_trajectory(rate_hz=100.0)
-    )
+    write_trajectory(path, SimulatedOperatorSource(4.0, seed=3).trajectory)
     return path
 
 
 def test_demo_headless_runs_to_completion() -> None:
-    """`qp-bimanual demo --headless` runs the scripted motion and exits 0 (real process)."""
+    """`qp-bimanual demo --headless` runs the simulated operator and exits 0 (real process)."""
     out = subprocess.run(
         [sys.executable, "-m", "qp_bimanual", "demo", "--headless", "--duration", "3"],
         capture_output=True, text=True, timeout=300,
@@ -114,11 +112,18 @@ def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
 
 
 def test_demo_with_oracle_labels_engages_the_modes(capsys) -> None:
-    """`demo --assist labels` engages the scripted motion's modes, within limits."""
+    """`demo --assist labels` engages the mode of every action the simulated operator
+    performs in those 20 s (seed 0: a carry, a held hand, a handover, a right-hand
+    reach), within limits."""
     args = ["demo", "--headless", "--assist", "labels", "--duration", "20", "--json", "-"]
     assert main(args) == 0
     summary = json.loads(capsys.readouterr().out)
-    assert set(summary["mode_ticks"]) == {"seek_right", "self_handover", "fixed_offset"}
+    assert set(summary["mode_ticks"]) == {
+        "seek_right",
+        "self_handover",
+        "fixed_offset",
+        "hold_left",
+    }
     assert summary["limit_violations"] == summary["velocity_violations"] == 0
     assert summary["qp_failures"] == summary["arbitration_failures"] == 0
 

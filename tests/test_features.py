@@ -10,11 +10,14 @@ import pytest
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import (
     FEATURE_NAMES,
+    MAX_CLOCK_GAP,
     BilateralFilterConfig,
     CausalBilateralFilter,
+    ClockedFeatureStream,
     FeatureConfig,
     FeatureStream,
     bilateral_filter,
+    clocked_features,
     compute_features,
 )
 from qp_bimanual.geometry import quat_angle_between, quat_exp
@@ -102,6 +105,54 @@ def test_invalid_sample_repeats_the_row_and_is_not_a_predecessor() -> None:
     rows = compute_features(t, p_bad, q, valid=valid)
     np.testing.assert_array_equal(rows[2], rows[1])
     np.testing.assert_allclose(rows[3, 2], 0.3, atol=1e-9)  # (p3 − p1) / (t3 − t1)
+
+
+def test_model_clock_at_its_own_rate_is_the_identity() -> None:
+    """At the model's rate every sample is one tick, with its own features."""
+    t, p, q = _analytic()
+    ticks, rows, sample_tick = clocked_features(t, p, q, 100.0)
+    np.testing.assert_allclose(ticks, t, atol=1e-12)
+    np.testing.assert_allclose(rows, compute_features(t, p, q), atol=1e-9)
+    np.testing.assert_array_equal(sample_tick, np.arange(len(t)))
+
+
+@pytest.mark.parametrize("rate", [50.0, 90.0, 120.0])
+def test_model_clock_resamples_any_input_rate_exactly(rate: float) -> None:
+    """An analytic motion sampled at 50, 90 or 120 Hz gives 100 Hz ticks whose features
+    are the motion's (linear positions and constant-rate rotations interpolate exactly),
+    and each sample maps to the last tick at or before it."""
+    t, p, q = _analytic(n=int(2 * rate), rate=rate)
+    ticks, rows, sample_tick = clocked_features(t, p, q, 100.0)
+    np.testing.assert_allclose(ticks, np.arange(len(ticks)) / 100.0, atol=1e-12)
+    assert ticks[-1] <= t[-1] + 1e-9 < ticks[-1] + 0.01
+    np.testing.assert_allclose(rows[:, 0], 0.4 + 0.3 * ticks, atol=1e-12)
+    np.testing.assert_allclose(rows[1:, 1:4], [[0.3, 0.3, 2.0]] * (len(ticks) - 1), atol=1e-8)
+    np.testing.assert_allclose(rows[1:, 4:], [[0.0, 0.5]] * (len(ticks) - 1), atol=1e-8)
+    assert np.all(ticks[sample_tick] <= t + 1e-9)
+    later = sample_tick + 1 < len(ticks)
+    assert np.all(ticks[sample_tick[later] + 1] > t[later] + 1e-9)
+
+
+def test_model_clock_stream_equals_batch_and_reanchors_after_a_gap() -> None:
+    """ClockedFeatureStream sample by sample gives the ticks of clocked_features, with
+    jitter and invalid samples; a tracking gap longer than MAX_CLOCK_GAP restarts the
+    clock at the next valid sample instead of emitting a burst of ticks."""
+    t, p, q, valid = _random_recording(4)
+    t = t.copy()
+    t[150:] += MAX_CLOCK_GAP + 0.2  # a 0.45 s tracking gap before sample 150
+    ticks, rows, sample_tick = clocked_features(t, p, q, 100.0, valid=valid)
+    stream = ClockedFeatureStream(100.0)
+    got = [
+        out for i in range(len(t)) for out in stream.update(HandFrame(t[i], p[i], q[i], valid[i]))
+    ]
+    np.testing.assert_allclose([tk for tk, _ in got], ticks, atol=0)
+    np.testing.assert_allclose([row for _, row in got], rows, rtol=0, atol=0)
+    first_after_gap = int(np.flatnonzero(valid[150:].all(axis=1))[0]) + 150
+    assert ticks[sample_tick[first_after_gap]] == t[first_after_gap]  # re-anchored
+    steps = np.diff(ticks)
+    assert np.count_nonzero(steps > 0.01 + 1e-9) == 1 and steps.max() > MAX_CLOCK_GAP  # no burst
+    with pytest.raises(ConfigError, match="rate_hz"):
+        ClockedFeatureStream(0.0)
 
 
 def _noisy_step(seed: int = 0, n: int = 400):

@@ -305,6 +305,24 @@ def test_style_sampling_respects_the_ranges() -> None:
     assert all(math.isclose(sum(s.work_mix), 1.0) for s in styles)
 
 
+def test_noise_scale_multiplies_only_the_tremor() -> None:
+    """noise_scale (2, 2) doubles each operator's tremor and rotation tremor and leaves
+    every other style value as drawn; the still hand's high-frequency motion doubles."""
+    doubled = dataclasses.replace(CONFIG, noise_scale=(2.0, 2.0))
+    a = OperatorStyle.sample(np.random.default_rng(9), CONFIG)
+    b = OperatorStyle.sample(np.random.default_rng(9), doubled)
+    for f in dataclasses.fields(OperatorStyle):
+        factor = 2.0 if f.name in ("tremor_amplitude", "rotation_tremor") else 1.0
+        if f.name not in ("dominant", "work_mix"):
+            assert getattr(b, f.name) == pytest.approx(factor * getattr(a, f.name))
+    idle = dataclasses.replace(CONFIG, weight_idle=1e6, pause_probability=0.0)
+    residual = []
+    for config, style in ((idle, a), (dataclasses.replace(idle, noise_scale=(2.0, 2.0)), b)):
+        x = SimulatedOperator(style, 3, config).generate(20.0, 100.0).position[:, 0]
+        residual.append(np.std(x[2:] - 2 * x[1:-1] + x[:-2]))  # 2nd difference: tremor band
+    assert residual[1] / residual[0] == pytest.approx(2.0, rel=0.15)
+
+
 # --------------------------------------------------------------------------------------
 # Source, files, validation
 

@@ -33,8 +33,9 @@ class ModelCheckpoint:
         feature_mean / feature_std: (6,) normalisation statistics of the training
             features (x_normalised = (x − mean) / std).
         labels: class names in output order (SPEC section 2).
-        window: ω, the vote window [steps].
-        rate_hz: the sampling rate ω was chosen for (ω ≈ 1 s at this rate).
+        window: ω, the vote window [model-clock steps].
+        rate_hz: the model clock [Hz]: input at any rate is resampled onto it
+            (:class:`~qp_bimanual.features.ClockedFeatureStream`).
         feature_config: handedness of the features.
         train_config: how it was trained (free-form, JSON-serialisable).
         metrics: its evaluation (free-form, JSON-serialisable).

@@ -18,7 +18,7 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.features import FeatureConfig, compute_features
+from qp_bimanual.features import FeatureConfig, clocked_features
 from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
 
 UNLABELLED = -1  # label index of samples without a label (ignored by loss and metrics)
@@ -27,14 +27,20 @@ TRAJECTORY_SUFFIXES = (".csv", ".npz")
 
 @dataclass(frozen=True)
 class LabelledSequence:
-    """One recording as the classifier sees it.
+    """One recording as the classifier sees it: its features on the model clock (see
+    :class:`~qp_bimanual.features.ClockedFeatureStream`) and the map back to its samples.
 
     Attributes:
         name: where it came from (file path or a given name).
         operator: who performed it (split unit).
-        t: (N,) sample times [s].
-        features: (N, 6) raw feature rows (SPEC section 3).
-        labels: (N,) class indices into ``ACTION_LABELS`` (``UNLABELLED`` = −1).
+        t: (K,) model-clock tick times [s].
+        features: (K, 6) raw feature rows (SPEC section 3) at the ticks.
+        labels: (K,) class indices into ``ACTION_LABELS`` at the ticks (the label of the
+            sample that completed the tick; ``UNLABELLED`` = −1).
+        sample_t: (N,) the recording's sample times [s].
+        sample_labels: (N,) class indices of the samples.
+        sample_tick: (N,) the last tick at or before each sample (−1: none yet); the
+            decision in force at sample i is the one of tick ``sample_tick[i]``.
     """
 
     name: str
@@ -42,10 +48,14 @@ class LabelledSequence:
     t: np.ndarray
     features: np.ndarray
     labels: np.ndarray
+    sample_t: np.ndarray
+    sample_labels: np.ndarray
+    sample_tick: np.ndarray
 
     @property
     def duration(self) -> float:
-        return float(self.t[-1] - self.t[0]) if len(self.t) > 1 else 0.0
+        """Recording length [s]."""
+        return float(self.sample_t[-1] - self.sample_t[0]) if len(self.sample_t) > 1 else 0.0
 
 
 def label_indices(labels: Sequence[str | None] | None, n: int, name: str) -> np.ndarray:
@@ -69,16 +79,33 @@ def label_indices(labels: Sequence[str | None] | None, n: int, name: str) -> np.
 def sequence_from_trajectory(
     trajectory: HandTrajectory,
     operator: str,
+    rate_hz: float,
     feature_config: FeatureConfig | None = None,
     name: str | None = None,
 ) -> LabelledSequence:
-    """Features and label indices of one labelled recording."""
+    """Features on the ``rate_hz`` model clock and label indices of one recording."""
     name = name or str(trajectory.path or "trajectory")
-    features = compute_features(
-        trajectory.t, trajectory.position, trajectory.quaternion, feature_config, trajectory.valid
+    t_tick, features, sample_tick = clocked_features(
+        trajectory.t,
+        trajectory.position,
+        trajectory.quaternion,
+        rate_hz,
+        feature_config,
+        trajectory.valid,
     )
-    labels = label_indices(trajectory.labels, len(trajectory.t), name)
-    return LabelledSequence(name, operator, trajectory.t.copy(), features, labels)
+    sample_labels = label_indices(trajectory.labels, len(trajectory.t), name)
+    # tick j was completed by the first sample whose last tick is j
+    completed_by = np.searchsorted(sample_tick, np.arange(len(t_tick)), side="left")
+    return LabelledSequence(
+        name,
+        operator,
+        t_tick,
+        features,
+        sample_labels[completed_by],
+        trajectory.t.copy(),
+        sample_labels,
+        sample_tick,
+    )
 
 
 def trajectory_files(paths: Iterable[str | Path]) -> list[Path]:
@@ -108,9 +135,12 @@ def _operators_from_manifest(folder: Path) -> dict[str, str]:
 
 
 def load_sequences(
-    paths: Iterable[str | Path], feature_config: FeatureConfig | None = None
+    paths: Iterable[str | Path],
+    rate_hz: float,
+    feature_config: FeatureConfig | None = None,
 ) -> list[LabelledSequence]:
-    """Read labelled recordings (files or folders) into feature sequences."""
+    """Read labelled recordings (files or folders) into feature sequences on the
+    ``rate_hz`` model clock."""
     sequences = []
     manifests: dict[Path, dict[str, str]] = {}
     for path in trajectory_files(paths):
@@ -119,7 +149,9 @@ def load_sequences(
             manifests[folder] = _operators_from_manifest(folder)
         operator = manifests[folder].get(path.name, path.stem)
         sequences.append(
-            sequence_from_trajectory(read_trajectory(path), operator, feature_config, str(path))
+            sequence_from_trajectory(
+                read_trajectory(path), operator, rate_hz, feature_config, str(path)
+            )
         )
     return sequences
 
@@ -152,7 +184,7 @@ def require_labels(sequences: Sequence[LabelledSequence], purpose: str) -> None:
     """Raise a clear error unless ``sequences`` hold at least one labelled sample."""
     if not sequences:
         raise ConfigError(f"{purpose}: no recordings")
-    if all(np.all(s.labels == UNLABELLED) for s in sequences):
+    if all(np.all(s.sample_labels == UNLABELLED) for s in sequences):
         names = ", ".join(s.name for s in sequences[:3])
         raise ConfigError(
             f"{purpose}: no labelled samples in {names}{' ...' if len(sequences) > 3 else ''} "

@@ -1,13 +1,17 @@
 """Classifier evaluation on labelled recordings (the ``evaluate-classifier`` metrics).
 
-Decisions are the online classifier's (stateful LSTM from the start of each recording,
-plurality vote over ω). Metrics over every labelled sample:
+Decisions are the online classifier's (stateful LSTM on the model clock from the start
+of each recording, plurality vote over ω), taken at every input sample (the decision in
+force then). Metrics over the labelled samples:
 
 * ``frame_accuracy``: decision = truth, all samples;
 * ``core_accuracy``: the same, excluding samples within ``CHANGE_MARGIN`` (0.25 s) of a
-  ground-truth label change (either side);
-* ``macro_f1`` and ``per_class`` precision / recall / support;
-* ``confusion``: 7×7 counts, rows = truth, columns = decision, SPEC order;
+  ground-truth label change (either side), where the decision is still catching up;
+* ``macro_f1`` and ``per_class`` precision / recall / F1 / support on the same core
+  samples (``frame_macro_f1``: on all samples, where every transition costs about an
+  onset latency of each segment);
+* ``confusion``: 7×7 counts over all samples, rows = truth, columns = decision, SPEC
+  order (``core_confusion``: core samples);
 * ``onset_latency_ms``: from each ground-truth onset (a label change inside a recording)
   to the first correct decision in that segment, median and p90 (``onsets_missed``:
   segments never recognised);
@@ -23,7 +27,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from qp_bimanual.actions import ACTION_LABELS
+from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX, NULL_LABEL
 from qp_bimanual.classifier.checkpoint import ModelCheckpoint
 from qp_bimanual.classifier.dataset import UNLABELLED, LabelledSequence, require_labels
 from qp_bimanual.classifier.lstm import classify_sequence
@@ -33,7 +37,8 @@ RESPONSE_WINDOW = 1.5  # [s] a decision change this soon after a truth change fo
 
 
 def decide(checkpoint: ModelCheckpoint, sequence: LabelledSequence) -> np.ndarray:
-    """Decision indices (N,) of the classifier on one recording."""
+    """Decision indices (N,) in force at each sample of one recording (``null`` before
+    the first model-clock tick), as the online classifier gives them."""
     decisions, _ = classify_sequence(
         checkpoint.weights,
         checkpoint.window,
@@ -41,7 +46,8 @@ def decide(checkpoint: ModelCheckpoint, sequence: LabelledSequence) -> np.ndarra
         checkpoint.feature_mean,
         checkpoint.feature_std,
     )
-    return decisions
+    before_first = np.array([LABEL_INDEX[NULL_LABEL]])
+    return np.concatenate([decisions, before_first])[sequence.sample_tick]
 
 
 def _near_change(t: np.ndarray, truth: np.ndarray, margin: float) -> np.ndarray:
@@ -94,38 +100,36 @@ def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[Labelled
     require_labels(sequences, "evaluation")
     n_classes = len(ACTION_LABELS)
     confusion = np.zeros((n_classes, n_classes), dtype=int)
-    core_hits = core_total = 0
+    core_confusion = np.zeros((n_classes, n_classes), dtype=int)
     latencies: list[float] = []
     missed = false = 0
     minutes = 0.0
     for s in sequences:
         decision = decide(checkpoint, s)
-        labelled = s.labels != UNLABELLED
-        np.add.at(confusion, (s.labels[labelled], decision[labelled]), 1)
-        core = labelled & ~_near_change(s.t, s.labels, CHANGE_MARGIN)
-        core_hits += int(np.sum(decision[core] == s.labels[core]))
-        core_total += int(core.sum())
-        lat, miss, fs = sequence_events(s.t, s.labels, decision)
+        t, truth = s.sample_t, s.sample_labels
+        labelled = truth != UNLABELLED
+        core = labelled & ~_near_change(t, truth, CHANGE_MARGIN)
+        np.add.at(confusion, (truth[labelled], decision[labelled]), 1)
+        np.add.at(core_confusion, (truth[core], decision[core]), 1)
+        lat, miss, fs = sequence_events(t, truth, decision)
         latencies += lat
         missed += miss
         false += fs
         minutes += s.duration / 60.0
-    support = confusion.sum(axis=1)
-    predicted = confusion.sum(axis=0)
-    tp = np.diag(confusion)
-    precision = np.divide(tp, predicted, out=np.zeros(n_classes), where=predicted > 0)
-    recall = np.divide(tp, support, out=np.zeros(n_classes), where=support > 0)
-    denom = precision + recall
-    f1 = np.divide(2 * precision * recall, denom, out=np.zeros(n_classes), where=denom > 0)
+    precision, recall, f1, support = _per_class(core_confusion)
     present = support > 0
-    total = int(support.sum())
+    total, core_total = int(confusion.sum()), int(core_confusion.sum())
     return {
         "samples": total,
+        "core_samples": core_total,
         "recordings": len(sequences),
         "minutes": minutes,
-        "frame_accuracy": float(tp.sum() / total) if total else float("nan"),
-        "core_accuracy": float(core_hits / core_total) if core_total else float("nan"),
+        "frame_accuracy": float(np.trace(confusion) / total) if total else float("nan"),
+        "core_accuracy": (
+            float(np.trace(core_confusion) / core_total) if core_total else float("nan")
+        ),
         "macro_f1": float(f1[present].mean()) if present.any() else float("nan"),
+        "frame_macro_f1": _macro_f1(confusion),
         "per_class": {
             label: {
                 "precision": float(precision[i]),
@@ -136,6 +140,7 @@ def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[Labelled
             for i, label in enumerate(ACTION_LABELS)
         },
         "confusion": confusion.tolist(),
+        "core_confusion": core_confusion.tolist(),
         "labels": list(ACTION_LABELS),
         "onset_latency_ms": {
             "median": 1e3 * float(np.median(latencies)) if latencies else float("nan"),
@@ -145,3 +150,22 @@ def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[Labelled
         "onsets_missed": missed,
         "false_switches_per_min": false / minutes if minutes > 0 else float("nan"),
     }
+
+
+def _per_class(confusion: np.ndarray) -> tuple[np.ndarray, ...]:
+    """(precision, recall, F1, support) per class of a confusion matrix (rows = truth)."""
+    n = len(confusion)
+    support = confusion.sum(axis=1)
+    predicted = confusion.sum(axis=0)
+    tp = np.diag(confusion)
+    precision = np.divide(tp, predicted, out=np.zeros(n), where=predicted > 0)
+    recall = np.divide(tp, support, out=np.zeros(n), where=support > 0)
+    denom = precision + recall
+    f1 = np.divide(2 * precision * recall, denom, out=np.zeros(n), where=denom > 0)
+    return precision, recall, f1, support
+
+
+def _macro_f1(confusion: np.ndarray) -> float:
+    """Mean F1 over the classes present in the truth."""
+    _, _, f1, support = _per_class(confusion)
+    return float(f1[support > 0].mean()) if (support > 0).any() else float("nan")

@@ -1,4 +1,5 @@
-"""The online action classifier: one LSTM step per tick, plurality vote over ω."""
+"""The online action classifier: one LSTM step per model-clock tick, plurality vote
+over ω."""
 
 from __future__ import annotations
 
@@ -6,14 +7,25 @@ from pathlib import Path
 
 import numpy as np
 
+from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.classifier.checkpoint import ModelCheckpoint, load_checkpoint
 from qp_bimanual.classifier.lstm import VoteWindow, lstm_step
+from qp_bimanual.features import ClockedFeatureStream
+from qp_bimanual.hands import HandFrame
 
 
 class ActionClassifier:
-    """Stateful classifier: :meth:`step` takes one raw feature row and returns the
-    decision (label) and the voted class probabilities (C,), exactly as
-    :func:`~qp_bimanual.classifier.lstm.classify_sequence` gives for the same rows."""
+    """Stateful classifier.
+
+    :meth:`update` is the control-loop entry: one hand sample in, the decision in force
+    out. It resamples the hands onto the model clock (``checkpoint.rate_hz``, see
+    :class:`~qp_bimanual.features.ClockedFeatureStream`) and takes one :meth:`step` per
+    tick, so any input rate sees the dynamics the model was trained on. :meth:`step`
+    takes one raw feature row (one tick) and returns the decision (label) and the voted
+    class probabilities (C,), exactly as
+    :func:`~qp_bimanual.classifier.lstm.classify_sequence` gives for the same rows.
+    Before the first tick the decision is ``null`` (no assistance).
+    """
 
     def __init__(self, checkpoint: ModelCheckpoint) -> None:
         self.checkpoint = checkpoint
@@ -21,6 +33,7 @@ class ActionClassifier:
         self._mean, self._std = checkpoint.feature_mean, checkpoint.feature_std
         self.labels = checkpoint.labels
         self.window = checkpoint.window
+        self._clock = ClockedFeatureStream(checkpoint.rate_hz, checkpoint.feature_config)
         self.reset()
 
     @classmethod
@@ -32,6 +45,15 @@ class ActionClassifier:
         self._h = np.zeros(self._w.hidden_size)
         self._c = np.zeros(self._w.hidden_size)
         self._votes = VoteWindow(self.window, len(self.labels))
+        self._clock.reset()
+        self.decision = (NULL_LABEL, np.full(len(self.labels), 1.0 / len(self.labels)))
+
+    def update(self, frame: HandFrame) -> tuple[str, np.ndarray]:
+        """(label, voted probabilities (C,)) in force after the hand sample ``frame``
+        (unchanged when it completes no model-clock tick or is invalid)."""
+        for _, row in self._clock.update(frame):
+            self.decision = self.step(row)
+        return self.decision
 
     def step(self, feature_row: np.ndarray) -> tuple[str, np.ndarray]:
         """(label, voted probabilities (C,)) after the row (6,) of this tick."""

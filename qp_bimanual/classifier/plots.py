@@ -49,12 +49,13 @@ def plot_confusion(confusion: list[list[int]], path: str | Path, title: str = ""
 def plot_timeline(
     sequence: LabelledSequence, decisions: np.ndarray, path: str | Path, seconds: float = 120.0
 ) -> Path:
-    """Truth and decision over (the first ``seconds`` of) one recording, as a PNG."""
+    """Truth and decision (N,) per sample over (the first ``seconds`` of) one recording,
+    as a PNG."""
     plt = _pyplot()
-    keep = sequence.t - sequence.t[0] <= seconds
-    t = sequence.t[keep] - sequence.t[0]
+    keep = sequence.sample_t - sequence.sample_t[0] <= seconds
+    t = sequence.sample_t[keep] - sequence.sample_t[0]
     fig, ax = plt.subplots(figsize=(11, 3.6))
-    ax.step(t, sequence.labels[keep], where="post", lw=2.5, alpha=0.5, label="truth")
+    ax.step(t, sequence.sample_labels[keep], where="post", lw=2.5, alpha=0.5, label="truth")
     ax.step(t, decisions[keep], where="post", lw=1.0, color="k", label="decision")
     ax.set_yticks(range(len(ACTION_LABELS)), ACTION_LABELS)
     ax.set_xlabel("time [s]")

@@ -45,7 +45,12 @@ class TrainConfig:
     Attributes:
         epochs: passes over the training chunks.
         loss: ``mse`` (paper) or ``ce``.
-        learning_rate: Adam step size.
+        learning_rate: Adam's initial step size.
+        final_learning_fraction: the step size decays along a cosine to this fraction of
+            ``learning_rate`` by the last epoch (a constant step keeps the validation
+            accuracy oscillating by ±1 % between epochs; the decay settles it).
+        grad_clip: gradient-norm clip per step (bounds the rare batch whose gradient
+            spikes, the usual guard for recurrent nets).
         batch_size: chunks per step.
         chunk_seconds: training sequence length [s].
         window_seconds: ω, the vote window [s]. The SPEC suggests about one second; a
@@ -53,7 +58,8 @@ class TrainConfig:
             its window to turn: the shipped model with a 1 s vote has 550 ms median
             latency and 79.6 % core accuracy, against 210 ms and 95.5 % with 0.3 s, on
             the same held-out operators), so 0.3 s.
-        rate_hz: the data's sampling rate (sets ω and the chunk length in steps).
+        rate_hz: the model clock [Hz] the recordings were resampled onto (sets ω and
+            the chunk length in steps; online input at any rate is resampled onto it).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
@@ -61,6 +67,8 @@ class TrainConfig:
     epochs: int = 50
     loss: str = "mse"
     learning_rate: float = 5e-3
+    final_learning_fraction: float = 0.05
+    grad_clip: float = 1.0
     batch_size: int = 32
     chunk_seconds: float = 8.0
     window_seconds: float = 0.3
@@ -74,7 +82,9 @@ class TrainConfig:
         for name in ("epochs", "batch_size", "threads"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ConfigError(f"TrainConfig.{name} must be an integer >= 1")
-        for name in ("learning_rate", "chunk_seconds", "window_seconds", "rate_hz"):
+        if not 0.0 < self.final_learning_fraction <= 1.0:
+            raise ConfigError("TrainConfig.final_learning_fraction must be in (0, 1]")
+        for name in ("learning_rate", "grad_clip", "chunk_seconds", "window_seconds", "rate_hz"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"TrainConfig.{name} must be > 0, got {value!r}")
@@ -137,6 +147,7 @@ def train(
     mean, std = normalisation(train_set)
     model = _model(torch)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    lowest = config.final_learning_fraction * config.learning_rate
     feature_config = feature_config or FeatureConfig()
     best: tuple[float, dict, dict] | None = None
     history = []
@@ -147,6 +158,11 @@ def train(
         epochs = tqdm(epochs, unit="epoch", desc="training")
     started = time.perf_counter()
     for epoch in epochs:
+        progress_fraction = epoch / max(1, config.epochs - 1)
+        for group in optimiser.param_groups:
+            group["lr"] = lowest + 0.5 * (config.learning_rate - lowest) * (
+                1.0 + math.cos(math.pi * progress_fraction)
+            )
         x, y = training_chunks(train_set, config.chunk_length, rng)
         x = torch.from_numpy(((x - mean) / std).astype(np.float32))
         y = torch.from_numpy(y.astype(np.int64))
@@ -167,6 +183,7 @@ def train(
                 loss = ((torch.softmax(logits[mask], -1) - onehot) ** 2).sum(-1).mean()
             optimiser.zero_grad()
             loss.backward()
+            torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
             optimiser.step()
             losses.append(loss.item())
         checkpoint = _checkpoint(model, mean, std, config, feature_config, {})

@@ -1,5 +1,5 @@
-"""Hand input: trajectory files (SPEC section 9), file replay, the scripted demo source and
-the simulated operator (labelled, human-like motion for training and scenarios)."""
+"""Hand input: trajectory files (SPEC section 9), file replay, and the simulated operator
+(labelled, human-like motion for the demo, training and scenarios)."""
 
 from qp_bimanual.input.simulated_operator import (
     GeneratorConfig,
@@ -7,8 +7,9 @@ from qp_bimanual.input.simulated_operator import (
     SimulatedOperator,
     SimulatedOperatorSource,
     generate_dataset,
+    min_jerk,
 )
-from qp_bimanual.input.sources import SCRIPT_PERIOD, ReplaySource, ScriptedBimanualSource, min_jerk
+from qp_bimanual.input.sources import ReplaySource
 from qp_bimanual.input.trajectory_file import (
     HAND_COLUMNS,
     LABEL_COLUMN,
@@ -33,11 +34,9 @@ __all__ = [
     "NPZ_ARRAYS",
     "POSE_FIELDS",
     "REQUIRED_COLUMNS",
-    "SCRIPT_PERIOD",
     "TIME_COLUMN",
     "HandTrajectory",
     "ReplaySource",
-    "ScriptedBimanualSource",
     "min_jerk",
     "pose_columns",
     "read_trajectory",

@@ -143,6 +143,9 @@ class GeneratorConfig:
     skew_spread                  0.25                 per-movement std of k around the mean
     timing_variability           (0.05, 0.25)         log-normal spread of durations and pauses
     work_style_concentration     2.0                  Dirichlet concentration of stir/twist/scrub
+    noise_scale                  (1.0, 1.0)           multiplies tremor_amplitude and
+                                                      rotation_tremor (training augmentation,
+                                                      noise-robustness tests)
     ============================ ==================== ==============================================
 
     Actions (per movement):
@@ -221,6 +224,7 @@ class GeneratorConfig:
     skew_spread: float = 0.25
     timing_variability: Range = (0.05, 0.25)
     work_style_concentration: float = 2.0
+    noise_scale: Range = (1.0, 1.0)
     # actions
     reach_distance: Range = (0.2, 0.6)
     reach_peak_speed: Range = (0.6, 1.5)
@@ -377,6 +381,7 @@ _RULES: dict[str, Callable[[str, object], object]] = {
     "skew_spread": _scalar_rule(0.0, 1.0),
     "timing_variability": _range_rule(0.0, 1.0),
     "work_style_concentration": _scalar_rule(0.01, 1e6),
+    "noise_scale": _range_rule(0.0, 10.0),
     "reach_distance": _range_rule(0.05, 1.0, positive=True),
     "reach_peak_speed": _range_rule(0.05, 5.0, positive=True),
     "reach_wrist_turn": _range_rule(0.0, math.pi),
@@ -480,7 +485,9 @@ class OperatorStyle:
     @staticmethod
     def sample(rng: np.random.Generator, config: GeneratorConfig) -> OperatorStyle:
         """Draw one operator: every operator-level range uniformly, handedness by
-        ``right_dominant_probability`` and the work mix from a Dirichlet distribution."""
+        ``right_dominant_probability``, the work mix from a Dirichlet distribution, then
+        the tremor amplitudes times a ``noise_scale`` draw (last, so the default (1, 1)
+        leaves every other draw as it was)."""
 
         values: dict[str, object] = {}
         for f in fields(OperatorStyle):
@@ -493,6 +500,9 @@ class OperatorStyle:
             else:
                 lo, hi = getattr(config, f.name)
                 values[f.name] = float(rng.uniform(lo, hi))
+        scale = float(rng.uniform(*config.noise_scale))
+        for name in ("tremor_amplitude", "rotation_tremor"):
+            values[name] = scale * values[name]  # type: ignore[operator]
         return OperatorStyle(**values)  # type: ignore[arg-type]
 
     def to_dict(self) -> dict[str, object]:
@@ -514,7 +524,9 @@ def _beta_peak(a: float, b: float) -> float:
     return math.exp((a - 1.0) * math.log(m) + (b - 1.0) * math.log(1.0 - m) - log_b)
 
 
-def _min_jerk(s: np.ndarray) -> np.ndarray:
+def min_jerk(s: np.ndarray | float) -> np.ndarray:
+    """Quintic min-jerk profile 10s³ − 15s⁴ + 6s⁵ on s ∈ [0, 1] (clamped): zero velocity
+    and acceleration at both ends, peak rate 1.875 at s = 0.5."""
     s = np.clip(s, 0.0, 1.0)
     return s * s * s * (10.0 + s * (-15.0 + 6.0 * s))
 
@@ -558,7 +570,7 @@ class _Oscillation:
     rot_s: np.ndarray
 
     def evaluate(self, tau: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        env = _min_jerk(tau / self.ramp) * _min_jerk((self.duration - tau) / self.ramp)
+        env = min_jerk(tau / self.ramp) * min_jerk((self.duration - tau) / self.ramp)
         w = 2.0 * math.pi * self.fm_freq
         fm = (self.fm_depth / w) * (math.cos(self.fm_phase) - np.cos(w * tau + self.fm_phase))
         phi = 2.0 * math.pi * self.freq * (tau + fm)
