@@ -177,7 +177,9 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
     )
 
     config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
-    paths = generate_dataset(args.out, args.operators, args.minutes, args.seed, args.rate, config)
+    paths = generate_dataset(
+        args.out, args.operators, args.minutes, args.seed, args.rate, config, args.jitter, args.drop
+    )
     print(
         f"{len(paths)} simulated operators x {args.minutes:g} min at {args.rate:g} Hz written "
         f"to {args.out} (labelled CSVs, {MANIFEST_NAME})"
@@ -225,7 +227,7 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
 
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.classifier.evaluate import decide, evaluate_sequences
+    from qp_bimanual.classifier.evaluate import CHANGE_MARGIN, decide, evaluate_sequences
 
     checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
     sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config)
@@ -236,7 +238,16 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
 
         out = Path(args.plots)
         out.mkdir(parents=True, exist_ok=True)
-        written = [str(plot_confusion(metrics["confusion"], out / "confusion.png"))]
+        written = [
+            str(plot_confusion(metrics["confusion"], out / "confusion.png", "all samples")),
+            str(
+                plot_confusion(
+                    metrics["core_confusion"],
+                    out / "core_confusion.png",
+                    f"core samples (> {CHANGE_MARGIN:g} s from a label change)",
+                )
+            ),
+        ]
         for k, sequence in enumerate(sequences[: args.timelines]):
             decisions = np.asarray(decide(checkpoint, sequence))
             written.append(str(plot_timeline(sequence, decisions, out / f"timeline_{k}.png")))
@@ -333,6 +344,10 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("LO", "HI"),
         help="per-operator multiplier range of tremor and rotation noise (default 1 1)",
     )
+    gd.add_argument(
+        "--jitter", type=float, default=0.0, help="timestamp noise std, fraction of the period"
+    )
+    gd.add_argument("--drop", type=float, default=0.0, help="probability of a dropped sample")
     gd.add_argument("--out", required=True, help="output folder")
     gd.set_defaults(func=cmd_generate_data)
 

@@ -91,19 +91,22 @@ def test_tiny_training_run_learns_above_chance() -> None:
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
 
 
-def test_shipped_model_recognises_unseen_simulated_operators(tmp_path) -> None:
+@pytest.mark.parametrize("rate", [100.0, 50.0])
+def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, rate: float) -> None:
     """The default model ships with the package, loads, and recognises the actions of
-    simulated operators it has never seen (loose bound: the README has the real scores)."""
+    simulated operators it has never seen, at its own rate and at half of it (loose
+    bound on 2 minutes of data: the README has the real scores)."""
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
     from qp_bimanual.input import generate_dataset
 
     checkpoint = load_checkpoint(DEFAULT_MODEL)
-    assert checkpoint.metrics["test"]["core_accuracy"] > 0.9
-    generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345)
+    assert checkpoint.metrics["test"]["core_accuracy"] >= 0.97
+    assert checkpoint.rate_hz == 100.0
+    generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345, rate_hz=rate)
     sequences = load_sequences([tmp_path], checkpoint.rate_hz, checkpoint.feature_config)
     metrics = evaluate_sequences(checkpoint, sequences)
-    assert metrics["core_accuracy"] > 0.85, metrics["core_accuracy"]
+    assert metrics["core_accuracy"] > 0.95, metrics["core_accuracy"]
 
 
 def test_unlabelled_data_is_refused_clearly() -> None:

@@ -160,8 +160,8 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
                 "onset_latency_ms", "false_switches_per_min"):  # fmt: skip
         assert key in metrics
     assert np.array(metrics["confusion"]).shape == (7, 7)
-    assert (plots / "confusion.png").stat().st_size > 1000
-    assert (plots / "timeline_0.png").stat().st_size > 1000
+    for name in ("confusion.png", "core_confusion.png", "timeline_0.png"):
+        assert (plots / name).stat().st_size > 1000
     missing = ["evaluate-classifier", str(data), "--model", str(tmp_path / "none.npz")]
     assert main(missing) == 2
     assert "no such model file" in capsys.readouterr().err

@@ -361,6 +361,14 @@ def test_generate_dataset_writes_readable_files_and_a_manifest(tmp_path) -> None
     assert manifest["class_counts"] == totals
     again = generate_dataset(tmp_path / "again", operators=2, minutes=0.2, seed=4, rate_hz=50.0)
     assert again[1].read_text() == paths[1].read_text()
+    rough = generate_dataset(
+        tmp_path / "rough", 1, 0.2, seed=4, rate_hz=50.0, jitter=0.2, drop_probability=0.1
+    )
+    manifest = json.loads((tmp_path / "rough" / MANIFEST_NAME).read_text())
+    assert manifest["jitter"] == 0.2 and manifest["drop_probability"] == 0.1
+    t = read_trajectory(rough[0]).t
+    assert len(t) < 0.95 * 601 and np.all(np.diff(t) > 0)  # samples dropped, time increases
+    assert not np.allclose(np.diff(t) % 0.02, 0.0, atol=1e-6)  # off the nominal grid
 
 
 @pytest.mark.parametrize(

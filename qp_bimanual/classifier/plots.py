@@ -38,7 +38,7 @@ def plot_confusion(confusion: list[list[int]], path: str | Path, title: str = ""
                 ax.text(j, i, f"{rates[i, j]:.2f}\n{int(counts[i, j])}", ha="center",
                         va="center", fontsize=7, color=color)  # fmt: skip
     fig.colorbar(image, ax=ax, label="fraction of the true class")
-    ax.set_title(title or "confusion (rows: truth)")
+    ax.set_title("confusion (rows: truth)" + (f"\n{title}" if title else ""), fontsize=10)
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)
@@ -47,7 +47,7 @@ def plot_confusion(confusion: list[list[int]], path: str | Path, title: str = ""
 
 
 def plot_timeline(
-    sequence: LabelledSequence, decisions: np.ndarray, path: str | Path, seconds: float = 120.0
+    sequence: LabelledSequence, decisions: np.ndarray, path: str | Path, seconds: float = 60.0
 ) -> Path:
     """Truth and decision (N,) per sample over (the first ``seconds`` of) one recording,
     as a PNG."""

@@ -55,9 +55,10 @@ class TrainConfig:
         chunk_seconds: training sequence length [s].
         window_seconds: ω, the vote window [s]. The SPEC suggests about one second; a
             1 s vote cannot meet the ≤ 250 ms onset latency (the vote needs about half
-            its window to turn: the shipped model with a 1 s vote has 550 ms median
-            latency and 79.6 % core accuracy, against 210 ms and 95.5 % with 0.3 s, on
-            the same held-out operators), so 0.3 s.
+            its window to turn). Measured with the shipped model on 20 fresh operators:
+            ω = 1 s gives 81.5 % core accuracy and 540 ms median onset latency; 0.3 s
+            gives 97.8 % and 190 ms with 5.3 false switches/min; 0.1 s gives 98.0 % and
+            100 ms but 13 false switches/min. Hence 0.3 s.
         rate_hz: the model clock [Hz] the recordings were resampled onto (sets ω and
             the chunk length in steps; online input at any rate is resampled onto it).
         seed: torch and NumPy seed.

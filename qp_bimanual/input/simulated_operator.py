@@ -1642,12 +1642,15 @@ def generate_dataset(
     seed: int,
     rate_hz: float = 100.0,
     config: GeneratorConfig | None = None,
+    jitter: float = 0.0,
+    drop_probability: float = 0.0,
 ) -> list[Path]:
     """Write one labelled CSV per simulated operator plus :data:`MANIFEST_NAME`.
 
     Operator ``i`` (``operator_000.csv``, ...) gets a style drawn from
     ``SeedSequence([seed, i])`` and a motion seed derived from the same sequence, and
-    ``minutes`` of motion at ``rate_hz`` (SPEC section 9 columns and a ``label`` column). The
+    ``minutes`` of motion at ``rate_hz`` (SPEC section 9 columns and a ``label`` column),
+    with ``jitter`` and ``drop_probability`` as in :meth:`SimulatedOperator.generate`. The
     JSON manifest records the generator config, and per operator: id, file, seed, style
     parameters, duration (s), rate (Hz), sample count and class counts; plus the totals.
 
@@ -1672,7 +1675,8 @@ def generate_dataset(
         style_seq, motion_seq = seq.spawn(2)
         style = OperatorStyle.sample(np.random.default_rng(style_seq), config)
         op_seed = int(motion_seq.generate_state(1)[0])
-        traj = SimulatedOperator(style, op_seed, config).generate(60.0 * minutes, rate)
+        operator = SimulatedOperator(style, op_seed, config)
+        traj = operator.generate(60.0 * minutes, rate, jitter, drop_probability)
         path = out / f"operator_{i:03d}.csv"
         write_trajectory(path, traj)
         counts = class_counts(traj.labels or ())
@@ -1697,6 +1701,8 @@ def generate_dataset(
         "operators": int(operators),
         "minutes": minutes,
         "rate_hz": rate,
+        "jitter": jitter,
+        "drop_probability": drop_probability,
         "labels": list(ACTION_LABELS),
         "config": asdict(config),
         "class_counts": totals,
