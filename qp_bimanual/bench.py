@@ -9,8 +9,10 @@ distance queries when on), ``safety`` (verification, clamping, forward kinematic
 query alone (``RobotWrapper.distances()`` on the same configuration), timed outside the
 tick, to show what collision avoidance costs inside ``qp``.
 
-Every robot runs plain mimicry (action ``null``); the default robot also runs with
-each assistance mode engaged for the whole run (a constant action label).
+Every robot runs plain mimicry (action ``null``) and full shared control (action
+``lstm``: the online classifier recognises the action every tick, ``classify`` stage,
+and the assistance policy follows it); the default robot also runs with each
+assistance mode engaged for the whole run (a constant action label).
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ import numpy as np
 from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.command import TIMED_STAGES
 
+LSTM_ACTION = "lstm"  # configuration whose action the online classifier recognises
 WARMUP_TICKS = 100
 BLOCK_TICKS = 500  # configurations take turns in blocks of this many ticks (the first tick
 # of a block runs with cold caches: keep that well under 1 % of the ticks, or it is the p99)
@@ -52,6 +55,7 @@ def _configurations(robots: list[str] | None) -> list[tuple[str, bool, str, str 
         description = load_description(name)
         if description.self_collision.pairs:
             configs.append((name, True, NULL_LABEL, None))
+            configs.append((name, True, LSTM_ACTION, None))
             if name == DEFAULT_ROBOT:
                 configs += [(name, True, action, prio) for action, prio in MODE_ACTIONS]
         configs.append((name, False, NULL_LABEL, None))
@@ -70,6 +74,8 @@ class _Bench:
         total_ticks: int,
         seed: int,
     ) -> None:
+        from qp_bimanual.classifier import ActionClassifier
+        from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
         from qp_bimanual.controller import ControllerConfig, SharedController
         from qp_bimanual.input import SimulatedOperatorSource
         from qp_bimanual.policy import AssistanceConfig
@@ -82,9 +88,13 @@ class _Bench:
         if fixed_offset_priority is not None:
             assistance = AssistanceConfig(fixed_offset_priority=fixed_offset_priority)
         self.variant = "" if fixed_offset_priority is None else f" ({fixed_offset_priority})"
+        shared = action == LSTM_ACTION
         self.controller = SharedController(
-            self.robot, ControllerConfig(self_collision=self_collision, assistance=assistance)
+            self.robot,
+            ControllerConfig(self_collision=self_collision, assistance=assistance),
+            ActionClassifier.load(DEFAULT_MODEL) if shared else None,
         )
+        self._step_action = None if shared else action  # None: the classifier decides
         dt = self.controller.config.dt
         source = SimulatedOperatorSource(duration=total_ticks * dt, seed=seed)
         # Frames are generated up front: the source is not part of the tick.
@@ -97,15 +107,18 @@ class _Bench:
         clock = time.perf_counter
         for _ in range(n):
             t, frame = self.frames[self.k]
-            command = self.controller.step(frame, t, self.action)
+            command = self.controller.step(frame, t, self._step_action)
             if self.self_collision:
                 t0 = clock()
                 distances()
                 t_sc = (clock() - t0) * 1e6
             if self.k >= WARMUP_TICKS:
                 for key, value in command.diagnostics.timing_us.items():
-                    if key != "arbitration" or command.diagnostics.arbitration_ok is not None:
-                        self.stages[key].append(value)
+                    if key == "arbitration" and command.diagnostics.arbitration_ok is None:
+                        continue  # the NLP did not run this tick
+                    if key == "classify" and self._step_action is not None:
+                        continue  # the action was given
+                    self.stages[key].append(value)
                 if self.self_collision:
                     self.stages["self_collision"].append(t_sc)
             self.k += 1

@@ -15,6 +15,7 @@ from qp_bimanual.errors import QPBimanualError
 
 
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
+    from qp_bimanual.conditions import ASSIST_FAMILIES, CLASSIFIERS, CONDITIONS
     from qp_bimanual.robot import DEFAULT_ROBOT
 
     p.add_argument(
@@ -41,11 +42,27 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--dt", type=float, default=0.01, help="control tick in s (default 0.01)")
     p.add_argument("--scale", type=float, default=None, help="motion scale (default: robot record)")
     p.add_argument(
+        "--condition",
+        choices=CONDITIONS,
+        default="assisted",
+        help="single-arm (right arm only), unassisted (two mimicry arms) or assisted "
+        "(default: the classifier selects the assistance modes)",
+    )
+    p.add_argument(
         "--assist",
-        choices=("off", "labels"),
-        default="off",
-        help="assistance modes: off (plain mimicry) or driven by the input's ground-truth "
-        "action labels (oracle)",
+        default="all",
+        help="assistance modes when assisted: all (default), none, a comma list of "
+        f"{', '.join(ASSIST_FAMILIES)}, or all minus some (all,-seeking)",
+    )
+    p.add_argument(
+        "--classifier",
+        choices=CLASSIFIERS,
+        default="lstm",
+        help="where the action comes from: lstm (the online classifier, default) or oracle "
+        "(the input's ground-truth labels)",
+    )
+    p.add_argument(
+        "--model", default=None, help="action classifier model (.npz; default: the shipped one)"
     )
 
 
@@ -62,6 +79,9 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
 
 
 def _make_controller(args: argparse.Namespace):
+    from qp_bimanual.classifier import ActionClassifier
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
+    from qp_bimanual.conditions import condition_config, parse_assist
     from qp_bimanual.controller import ControllerConfig, SharedController
     from qp_bimanual.retargeting import RetargetConfig
     from qp_bimanual.robot import load_robot
@@ -74,10 +94,19 @@ def _make_controller(args: argparse.Namespace):
         self_collision_trigger=args.collision_trigger,
         retarget=RetargetConfig(motion_scale=args.scale),
     )
-    return SharedController(robot, config)
+    config = condition_config(args.condition, parse_assist(args.assist), config)
+    # the classifier runs in every condition (its accuracy is reported), but only the
+    # assisted condition acts on it
+    classifier = None
+    if args.classifier == "lstm":
+        classifier = ActionClassifier.load(args.model or DEFAULT_MODEL)
+    return SharedController(robot, config, classifier)
 
 
 def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int:
+    import dataclasses
+
+    from qp_bimanual.conditions import assist_text
     from qp_bimanual.recorder import RunRecorder
     from qp_bimanual.session import run_session
 
@@ -106,11 +135,17 @@ def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int
             realtime=realtime and not args.headless,
             duration=getattr(args, "duration", None),
             progress=args.progress,
-            oracle_actions=args.assist == "labels",
+            oracle_actions=args.classifier == "oracle",
         )
     finally:
         if recorder is not None:
             recorder.close()
+    summary = dataclasses.replace(
+        summary,
+        condition=args.condition,
+        assist=assist_text(controller.config.assistance.enabled),
+        classifier=args.classifier,
+    )
     if viewer is not None:
         html = viewer.close()
         if html is not None:

@@ -10,7 +10,15 @@ from qp_bimanual.hands import HandFrame
 
 # Stages timed every tick (µs). "tick" is the whole SharedController.step call.
 # "arbitration" (the self-handover NLP, part of "policy") is 0 on ticks it does not run.
-TIMED_STAGES: tuple[str, ...] = ("retarget", "policy", "arbitration", "qp", "safety", "tick")
+TIMED_STAGES: tuple[str, ...] = (
+    "retarget",
+    "classify",
+    "policy",
+    "arbitration",
+    "qp",
+    "safety",
+    "tick",
+)
 
 
 @dataclass(frozen=True, slots=True)
@@ -32,7 +40,7 @@ class TickDiagnostics:
         timing_us: stage → duration (µs), keys :data:`TIMED_STAGES`.
         position_error_m / orientation_error_rad: (2,) end effector vs goal, after the
             step.
-        action: the action label this tick was given.
+        action: the action label this tick used (given, or recognised by the classifier).
         mode: the engaged assistance mode key (``None``: mimicry).
         mode_blend: mode key -> blend factor α (modes with α > 0).
         arbitration_ok: self-handover NLP success this tick (``None``: it did not run).

@@ -1,7 +1,9 @@
 """The shared controller: one object, one ``step(hand_frame) -> Command`` per tick.
 
-Stages of a tick (each timed, µs): ``retarget`` (hand → goals), ``policy`` (action and
-goals → task set, including ``arbitration``, the self-handover NLP, when it runs),
+Stages of a tick (each timed, µs): ``retarget`` (hand → goals), ``classify`` (features
+and one LSTM step of the online action classifier, when the controller has one and the
+caller gives no action), ``policy`` (action and goals → task set, including
+``arbitration``, the self-handover NLP, when it runs),
 ``qp`` (task set → Δq, placo), ``safety`` (verify and enforce limits), and ``tick``
 (the whole call). The controller is deterministic for a given input sequence.
 
@@ -21,6 +23,7 @@ import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.backends.qp import PlacoQPBackend
+from qp_bimanual.classifier.online import ActionClassifier
 from qp_bimanual.command import Command, TickDiagnostics
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, HandFrame, Side
@@ -44,7 +47,9 @@ class ControllerConfig:
         self_collision_margin / self_collision_trigger: [m]; ``None`` = the record's.
         retarget: retargeting settings.
         assistance: the assistance modes (enable flags, weights, switching time).
-        auto_engage: engage both arms at the first valid sample.
+        auto_engage: engage the ``arms`` at the first valid sample.
+        arms: which arms follow their hand (``("right",)``: the single-arm condition,
+            the left arm stays at its ready pose).
     """
 
     dt: float = 0.01  # [s]
@@ -55,10 +60,22 @@ class ControllerConfig:
     retarget: RetargetConfig = field(default_factory=RetargetConfig)
     assistance: AssistanceConfig = field(default_factory=AssistanceConfig)
     auto_engage: bool = True
+    arms: tuple[str, ...] = ("left", "right")
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
             raise ConfigError(f"ControllerConfig.dt must be in [1e-4, 0.1] s, got {self.dt!r}")
+        names = {side.label for side in SIDES}
+        if not self.arms or not set(self.arms) <= names or len(set(self.arms)) != len(self.arms):
+            raise ConfigError(
+                f"ControllerConfig.arms must name distinct arms of {sorted(names)}, "
+                f"got {self.arms!r}"
+            )
+
+    @property
+    def arm_sides(self) -> tuple[Side, ...]:
+        """The ``arms`` as sides."""
+        return tuple(side for side in SIDES if side.label in self.arms)
 
 
 @dataclass
@@ -95,11 +112,19 @@ class SharedController:
     """Hand frames in, safe joint commands out.
 
     The controller owns the configuration of ``robot``'s kinematic model (it writes the
-    commanded q into it every tick): give each controller its own loaded robot.
+    commanded q into it every tick): give each controller its own loaded robot. With a
+    ``classifier``, a tick given no action recognises it from the hands (shared control);
+    without one, such a tick is ``null`` (plain mimicry).
     """
 
-    def __init__(self, robot: LoadedRobot, config: ControllerConfig | None = None) -> None:
+    def __init__(
+        self,
+        robot: LoadedRobot,
+        config: ControllerConfig | None = None,
+        classifier: ActionClassifier | None = None,
+    ) -> None:
         self.robot = robot
+        self.classifier = classifier
         self.config = config = config or ControllerConfig()
         sc_record = robot.description.self_collision
         use_sc = sc_record.enabled if config.self_collision is None else config.self_collision
@@ -146,8 +171,10 @@ class SharedController:
         )
         self.hand_distance = 0.0  # [m, robot units] last valid operator hand distance
         self.tick = 0
+        if self.classifier is not None:
+            self.classifier.reset()
         if self.config.auto_engage:
-            self.retargeter.engage()
+            self.retargeter.engage(self.config.arm_sides)
 
     def engage(self, sides: tuple[Side, ...] = SIDES) -> None:
         """Engage arms: they start following their hand at the next valid sample."""
@@ -165,12 +192,13 @@ class SharedController:
             out[side] = get(frame)
         return out
 
-    def step(self, frame: HandFrame, t: float | None = None, action: str = NULL_LABEL) -> Command:
+    def step(self, frame: HandFrame, t: float | None = None, action: str | None = None) -> Command:
         """Run one control tick on ``frame`` and return the command.
 
         ``t`` is the tick time [s] (default: the sample time ``frame.t``); a loop that
         resamples a source at a fixed rate passes its own tick time. ``action`` is the
-        recognised action (SPEC section 2) that selects the assistance mode.
+        action (SPEC section 2) that selects the assistance mode; ``None``: the
+        classifier's decision (``null`` without a classifier).
         """
         clock = time.perf_counter
         t_start = clock()
@@ -180,6 +208,10 @@ class SharedController:
             p = frame.position
             self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
         t_retarget = clock()
+
+        if action is None:
+            action = NULL_LABEL if self.classifier is None else self.classifier.update(frame)[0]
+        t_classify = clock()
 
         decision = self.policy.step(
             action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt
@@ -229,7 +261,8 @@ class SharedController:
         t_end = clock()
         timing = {
             "retarget": (t_retarget - t_start) * 1e6,
-            "policy": (t_policy - t_retarget) * 1e6,
+            "classify": (t_classify - t_retarget) * 1e6,
+            "policy": (t_policy - t_classify) * 1e6,
             "arbitration": self.policy.handover.last_solve_us if arbitration is not None else 0.0,
             "qp": (t_qp - t_policy) * 1e6,
             "safety": (t_safety - t_qp) * 1e6,

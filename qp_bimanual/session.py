@@ -44,6 +44,12 @@ class RunSummary:
     self_collision: bool
     mode_ticks: dict[str, int] = field(default_factory=dict)  # engaged mode -> ticks
     arbitration_failures: int = 0
+    # the action each tick used against the input's labels, over ticks with a label:
+    # {"frame_accuracy", "ticks"}; None for unlabelled input
+    classification: dict[str, float] | None = None
+    condition: str | None = None  # study condition (qp_bimanual.conditions), if set
+    assist: str | None = None  # enabled assistance modes, if set
+    classifier: str | None = None  # "lstm", "oracle" or None (no action recognition)
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -65,6 +71,16 @@ class RunSummary:
             f"{self.velocity_violations}, QP failures {self.qp_failures} "
             f"(soft fallback {self.soft_fallbacks}, hold {self.holds})"
         )
+        if self.condition is not None:
+            lines.append(
+                f"condition {self.condition}, assistance {self.assist}, "
+                f"actions from {self.classifier or 'nothing (null)'}"
+            )
+        if self.classification is not None:
+            lines.append(
+                f"action recognition: {100 * self.classification['frame_accuracy']:.1f} % of "
+                f"{self.classification['ticks']} labelled ticks agree with the labels"
+            )
         if self.mode_ticks:
             modes = ", ".join(f"{mode} {n}" for mode, n in self.mode_ticks.items())
             lines.append(
@@ -107,7 +123,8 @@ def run_session(
     hold). ``realtime`` paces ticks to the wall clock (for a live viewer); otherwise the
     loop runs as fast as it can. Tracking errors are taken over ticks where the arm is
     engaged and its sample valid. ``oracle_actions``: the assistance mode follows the
-    input's ground-truth labels (``frame.label``; unlabelled samples are ``null``).
+    input's ground-truth labels (``frame.label``; unlabelled samples are ``null``);
+    otherwise the controller's classifier recognises the action (``null`` without one).
     """
     dt = controller.config.dt
     t0 = source.start_time
@@ -120,6 +137,7 @@ def run_session(
     ori_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
     stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
     mode_ticks: dict[str, int] = {}
+    labelled_ticks = agreeing_ticks = 0
     iterator = range(n_ticks)
     if progress:
         from tqdm import tqdm
@@ -133,9 +151,12 @@ def run_session(
             if delay > 0:
                 time.sleep(delay)
         frame = source.frame_at(t)
-        action = (frame.label or NULL_LABEL) if oracle_actions else NULL_LABEL
+        action = (frame.label or NULL_LABEL) if oracle_actions else None
         command = controller.step(frame, t, action)
         d = command.diagnostics
+        if frame.label is not None:
+            labelled_ticks += 1
+            agreeing_ticks += d.action == frame.label
         for s in SIDES:
             if command.engaged[s] and frame.valid[s]:
                 pos_err[s.label].append(float(d.position_error_m[s]))
@@ -165,4 +186,9 @@ def run_session(
         self_collision=controller.self_collision is not None,
         mode_ticks=mode_ticks,
         arbitration_failures=after.arbitration_failures - stats_before.arbitration_failures,
+        classification=(
+            {"frame_accuracy": agreeing_ticks / labelled_ticks, "ticks": labelled_ticks}
+            if labelled_ticks
+            else None
+        ),
     )

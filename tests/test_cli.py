@@ -91,12 +91,14 @@ def test_replaying_a_recording_reproduces_the_joint_trajectory(
 
 
 def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
-    """`bench` reports median/p99 per stage for each configuration, each assistance mode
-    on the default robot, and the NLP stage only where it runs (no timing asserts)."""
+    """`bench` reports median/p99 per stage for each configuration (mimicry, shared
+    control with the classifier, each assistance mode on the default robot), the
+    classifier and NLP stages only where they run (no timing asserts)."""
     assert main(["bench", "--ticks", "20", "--robots", "qpb-torso", "--json", "-"]) == 0
     results = json.loads(capsys.readouterr().out)["results"]
     assert [(r["robot"], r["self_collision"], r["action"]) for r in results] == [
         ("qpb-torso", True, "null"),
+        ("qpb-torso", True, "lstm"),
         ("qpb-torso", True, "fixed_offset"),
         ("qpb-torso", True, "fixed_offset (hard)"),
         ("qpb-torso", True, "right_hand_fixed"),
@@ -108,16 +110,19 @@ def test_bench_reports_every_stage_for_each_configuration(capsys) -> None:
         assert r["ticks"] == 20 and r["limit_violations"] == 0
         assert {"retarget", "policy", "qp", "safety", "tick"} <= set(r["stages_us"])
         assert ("self_collision" in r["stages_us"]) == r["self_collision"]
-        assert ("arbitration" in r["stages_us"]) == (r["action"] == "self_handover")
+        assert ("classify" in r["stages_us"]) == (r["action"] == "lstm")
+        if r["action"] != "lstm":  # with the classifier, the NLP runs when it says handover
+            assert ("arbitration" in r["stages_us"]) == (r["action"] == "self_handover")
 
 
 def test_demo_with_oracle_labels_engages_the_modes(capsys) -> None:
-    """`demo --assist labels` engages the mode of every action the simulated operator
-    performs in those 20 s (seed 0: a carry, a held hand, a handover, a right-hand
-    reach), within limits."""
-    args = ["demo", "--headless", "--assist", "labels", "--duration", "20", "--json", "-"]
+    """`demo --classifier oracle` engages the mode of every action the simulated
+    operator performs in those 20 s (seed 0: a carry, a held hand, a handover, a
+    right-hand reach), within limits."""
+    args = ["demo", "--headless", "--classifier", "oracle", "--duration", "20", "--json", "-"]
     assert main(args) == 0
     summary = json.loads(capsys.readouterr().out)
+    assert summary["classification"]["frame_accuracy"] == 1.0  # the labels themselves
     assert set(summary["mode_ticks"]) == {
         "seek_right",
         "self_handover",
@@ -126,6 +131,30 @@ def test_demo_with_oracle_labels_engages_the_modes(capsys) -> None:
     }
     assert summary["limit_violations"] == summary["velocity_violations"] == 0
     assert summary["qp_failures"] == summary["arbitration_failures"] == 0
+
+
+def test_demo_in_the_loop_classifier_and_conditions(capsys) -> None:
+    """By default the LSTM recognises the actions and engages their modes; the summary
+    names the condition and scores the recognition against the labels. Unassisted, the
+    classifier still runs but no mode engages; a bad --assist list is a clear error."""
+    args = ["demo", "--headless", "--duration", "20", "--json", "-"]
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert (summary["condition"], summary["assist"], summary["classifier"]) == (
+        "assisted",
+        "all",
+        "lstm",
+    )
+    assert summary["classification"]["frame_accuracy"] > 0.8
+    assert {"fixed_offset", "self_handover"} <= set(summary["mode_ticks"])
+    assert summary["stage_us"]["classify"]["median"] > 0
+    assert summary["limit_violations"] == summary["velocity_violations"] == 0
+    assert main([*args, "--condition", "unassisted"]) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["mode_ticks"] == {} and summary["assist"] == "none"
+    assert summary["classification"]["frame_accuracy"] > 0.8
+    assert main([*args, "--assist", "fixed_offset,juggling"]) == 2
+    assert "unknown mode 'juggling'" in capsys.readouterr().err
 
 
 def test_modes_json_reports_on_and_off(capsys) -> None:
