@@ -12,6 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
+from qp_bimanual.assist_metrics import AssistMetrics
 from qp_bimanual.command import TIMED_STAGES, Command
 from qp_bimanual.controller import LoopStats, SharedController
 from qp_bimanual.hands import SIDES, HandSource
@@ -47,6 +48,9 @@ class RunSummary:
     # the action each tick used against the input's labels, over ticks with a label:
     # {"frame_accuracy", "ticks"}; None for unlabelled input
     classification: dict[str, float] | None = None
+    # per-action metrics over the input's ground-truth segments
+    # (qp_bimanual.assist_metrics); None for unlabelled input
+    assist_metrics: dict[str, dict] | None = None
     condition: str | None = None  # study condition (qp_bimanual.conditions), if set
     assist: str | None = None  # enabled assistance modes, if set
     classifier: str | None = None  # "lstm", "oracle" or None (no action recognition)
@@ -138,6 +142,7 @@ def run_session(
     stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
     mode_ticks: dict[str, int] = {}
     labelled_ticks = agreeing_ticks = 0
+    assist = AssistMetrics(controller.retargeter.scale)
     iterator = range(n_ticks)
     if progress:
         from tqdm import tqdm
@@ -157,6 +162,9 @@ def run_session(
         if frame.label is not None:
             labelled_ticks += 1
             agreeing_ticks += d.action == frame.label
+        assist.add(
+            frame.label, command.T_world_ee, command.T_world_hand, frame.position, frame.all_valid
+        )
         for s in SIDES:
             if command.engaged[s] and frame.valid[s]:
                 pos_err[s.label].append(float(d.position_error_m[s]))
@@ -191,4 +199,5 @@ def run_session(
             if labelled_ticks
             else None
         ),
+        assist_metrics=assist.result(),
     )
