@@ -64,6 +64,17 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--model", default=None, help="action classifier model (.npz; default: the shipped one)"
     )
+    _add_switch_margin(p)
+
+
+def _add_switch_margin(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--switch-margin",
+        type=float,
+        default=0.0,
+        help="decision hysteresis: switch only when the new action's voted probability "
+        "exceeds the current one's by this much (default 0: plain vote)",
+    )
 
 
 def _add_output_options(p: argparse.ArgumentParser) -> None:
@@ -99,7 +110,7 @@ def _make_controller(args: argparse.Namespace):
     # assisted condition acts on it
     classifier = None
     if args.classifier == "lstm":
-        classifier = ActionClassifier.load(args.model or DEFAULT_MODEL)
+        classifier = ActionClassifier.load(args.model or DEFAULT_MODEL, args.switch_margin)
     return SharedController(robot, config, classifier)
 
 
@@ -266,7 +277,7 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
 
     checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
     sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config)
-    metrics = evaluate_sequences(checkpoint, sequences)
+    metrics = evaluate_sequences(checkpoint, sequences, args.switch_margin)
     metrics["model"] = str(args.model or DEFAULT_MODEL)
     if args.plots:
         from qp_bimanual.classifier.plots import plot_confusion, plot_timeline
@@ -284,7 +295,7 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
             ),
         ]
         for k, sequence in enumerate(sequences[: args.timelines]):
-            decisions = np.asarray(decide(checkpoint, sequence))
+            decisions = np.asarray(decide(checkpoint, sequence, args.switch_margin))
             written.append(str(plot_timeline(sequence, decisions, out / f"timeline_{k}.png")))
         metrics["plots"] = written
     text = json.dumps(metrics, indent=2)
@@ -409,8 +420,13 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
     ev.add_argument("--model", default=None, help="model file (default: the shipped model)")
     ev.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' = stdout)")
-    ev.add_argument("--plots", metavar="DIR", help="write confusion.png and timeline_*.png")
+    ev.add_argument(
+        "--plots",
+        metavar="DIR",
+        help="write confusion.png, core_confusion.png and timeline_*.png",
+    )
     ev.add_argument("--timelines", type=int, default=2, help="recordings to plot (default 2)")
+    _add_switch_margin(ev)
     ev.set_defaults(func=cmd_evaluate_classifier)
 
     robots = sub.add_parser("robots", help="list the bundled robots")

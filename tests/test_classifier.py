@@ -19,7 +19,7 @@ from qp_bimanual.classifier import (
     load_checkpoint,
     lstm_sequence,
 )
-from qp_bimanual.errors import ModelFileError
+from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import N_FEATURES, FeatureConfig
 
 
@@ -103,6 +103,33 @@ def test_online_update_equals_batch_decisions_at_any_input_rate(rate: float) -> 
     got = [online.update(trajectory.frame(i))[0] for i in range(len(trajectory))]
     assert got == [ACTION_LABELS[k] for k in expected]
     assert len(set(got)) > 1
+
+
+def test_switch_margin_hysteresis_online_equals_batch() -> None:
+    """With a switch margin the online decisions equal classify_sequence's; a decision
+    only changes when the new class leads the current one by more than the margin, so
+    it never switches more often than the plain vote (plus the first switch away from
+    null); margin 0 is the plain vote."""
+    ckpt = _random_checkpoint(window=5)
+    rng = np.random.default_rng(4)
+    rows = np.repeat(rng.normal(0, 3, (8, N_FEATURES)), 40, axis=0)
+    rows += rng.normal(0, 0.5, rows.shape)
+    args = (ckpt.weights, ckpt.window, rows, ckpt.feature_mean, ckpt.feature_std)
+    plain, voted = classify_sequence(*args)
+    null = ACTION_LABELS.index("null")
+    for margin in (0.0, 0.15):
+        decisions, _ = classify_sequence(*args, switch_margin=margin, initial=null)
+        online = ActionClassifier(ckpt, switch_margin=margin)
+        assert [online.step(row)[0] for row in rows] == [ACTION_LABELS[k] for k in decisions]
+        changes = np.flatnonzero(decisions[1:] != decisions[:-1]) + 1
+        for k in changes:
+            assert voted[k, decisions[k]] - voted[k, decisions[k - 1]] > margin
+    assert np.array_equal(classify_sequence(*args, switch_margin=0.0)[0], plain)
+    hysteretic, _ = classify_sequence(*args, switch_margin=0.15, initial=null)
+    # between two hysteretic switches the plain vote changes at least once
+    assert np.count_nonzero(np.diff(hysteretic)) <= np.count_nonzero(np.diff(plain)) + 1
+    with pytest.raises(ConfigError, match="switch margin"):
+        ActionClassifier(ckpt, switch_margin=1.5)
 
 
 def test_vote_is_the_mean_of_the_last_window_outputs() -> None:

@@ -36,15 +36,20 @@ CHANGE_MARGIN = 0.25  # [s] excluded around ground-truth changes for core accura
 RESPONSE_WINDOW = 1.5  # [s] a decision change this soon after a truth change follows it
 
 
-def decide(checkpoint: ModelCheckpoint, sequence: LabelledSequence) -> np.ndarray:
+def decide(
+    checkpoint: ModelCheckpoint, sequence: LabelledSequence, switch_margin: float = 0.0
+) -> np.ndarray:
     """Decision indices (N,) in force at each sample of one recording (``null`` before
-    the first model-clock tick), as the online classifier gives them."""
+    the first model-clock tick), as the online classifier with ``switch_margin`` gives
+    them."""
     decisions, _ = classify_sequence(
         checkpoint.weights,
         checkpoint.window,
         sequence.features,
         checkpoint.feature_mean,
         checkpoint.feature_std,
+        switch_margin,
+        LABEL_INDEX[NULL_LABEL],
     )
     before_first = np.array([LABEL_INDEX[NULL_LABEL]])
     return np.concatenate([decisions, before_first])[sequence.sample_tick]
@@ -94,9 +99,13 @@ def sequence_events(
     return latencies, missed, false
 
 
-def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[LabelledSequence]) -> dict:
-    """The metrics above over ``sequences`` (JSON-ready); unlabelled data raises
-    :class:`~qp_bimanual.errors.ConfigError`."""
+def evaluate_sequences(
+    checkpoint: ModelCheckpoint,
+    sequences: Sequence[LabelledSequence],
+    switch_margin: float = 0.0,
+) -> dict:
+    """The metrics above over ``sequences`` (JSON-ready), decisions with ``switch_margin``
+    hysteresis; unlabelled data raises :class:`~qp_bimanual.errors.ConfigError`."""
     require_labels(sequences, "evaluation")
     n_classes = len(ACTION_LABELS)
     confusion = np.zeros((n_classes, n_classes), dtype=int)
@@ -105,7 +114,7 @@ def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[Labelled
     missed = false = 0
     minutes = 0.0
     for s in sequences:
-        decision = decide(checkpoint, s)
+        decision = decide(checkpoint, s, switch_margin)
         t, truth = s.sample_t, s.sample_labels
         labelled = truth != UNLABELLED
         core = labelled & ~_near_change(t, truth, CHANGE_MARGIN)
@@ -120,6 +129,7 @@ def evaluate_sequences(checkpoint: ModelCheckpoint, sequences: Sequence[Labelled
     present = support > 0
     total, core_total = int(confusion.sum()), int(core_confusion.sum())
     return {
+        "switch_margin": switch_margin,
         "samples": total,
         "core_samples": core_total,
         "recordings": len(sequences),

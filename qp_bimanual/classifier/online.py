@@ -9,7 +9,7 @@ import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.classifier.checkpoint import ModelCheckpoint, load_checkpoint
-from qp_bimanual.classifier.lstm import VoteWindow, lstm_step
+from qp_bimanual.classifier.lstm import SwitchRule, VoteWindow, lstm_step
 from qp_bimanual.features import ClockedFeatureStream
 from qp_bimanual.hands import HandFrame
 
@@ -24,21 +24,24 @@ class ActionClassifier:
     takes one raw feature row (one tick) and returns the decision (label) and the voted
     class probabilities (C,), exactly as
     :func:`~qp_bimanual.classifier.lstm.classify_sequence` gives for the same rows.
-    Before the first tick the decision is ``null`` (no assistance).
+    Before the first tick the decision is ``null`` (no assistance). ``switch_margin``
+    adds hysteresis to the decision (:class:`~qp_bimanual.classifier.lstm.SwitchRule`;
+    0: plain argmax of the vote).
     """
 
-    def __init__(self, checkpoint: ModelCheckpoint) -> None:
+    def __init__(self, checkpoint: ModelCheckpoint, switch_margin: float = 0.0) -> None:
         self.checkpoint = checkpoint
         self._w = checkpoint.weights
         self._mean, self._std = checkpoint.feature_mean, checkpoint.feature_std
         self.labels = checkpoint.labels
         self.window = checkpoint.window
         self._clock = ClockedFeatureStream(checkpoint.rate_hz, checkpoint.feature_config)
+        self._rule = SwitchRule(switch_margin, self.labels.index(NULL_LABEL))
         self.reset()
 
     @classmethod
-    def load(cls, path: str | Path) -> ActionClassifier:
-        return cls(load_checkpoint(path))
+    def load(cls, path: str | Path, switch_margin: float = 0.0) -> ActionClassifier:
+        return cls(load_checkpoint(path), switch_margin)
 
     def reset(self) -> None:
         """Zero state, empty vote (the start of a recording or session)."""
@@ -46,6 +49,7 @@ class ActionClassifier:
         self._c = np.zeros(self._w.hidden_size)
         self._votes = VoteWindow(self.window, len(self.labels))
         self._clock.reset()
+        self._rule.reset()
         self.decision = (NULL_LABEL, np.full(len(self.labels), 1.0 / len(self.labels)))
 
     def update(self, frame: HandFrame) -> tuple[str, np.ndarray]:
@@ -60,4 +64,4 @@ class ActionClassifier:
         x = (feature_row - self._mean) / self._std
         y, self._h, self._c = lstm_step(self._w, x, self._h, self._c)
         voted = self._votes.push(y)
-        return self.labels[int(voted.argmax())], voted
+        return self.labels[self._rule.push(voted)], voted
