@@ -80,6 +80,8 @@ class Command:
         diagnostics: see :class:`TickDiagnostics`.
         T_world_hand: (2, 4, 4) the operator's hands mapped into the robot world (NaN
             for an invalid hand), for display.
+        T_world_proxy: (4, 4) the fixed-offset object proxy frame while that mode is
+            blended in, else None (for display).
     """
 
     t: float
@@ -92,3 +94,4 @@ class Command:
     hand_frame: HandFrame
     diagnostics: TickDiagnostics
     T_world_hand: np.ndarray | None = None
+    T_world_proxy: np.ndarray | None = None

@@ -296,6 +296,11 @@ class SharedController:
             hand_frame=frame,
             diagnostics=diagnostics,
             T_world_hand=retarget.T_world_hand,
+            T_world_proxy=(
+                self.policy.fixed_offset.T_world_proxy.copy()
+                if "fixed_offset" in decision.blend
+                else None
+            ),
         )
         self.tick += 1
         return command
