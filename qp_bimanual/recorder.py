@@ -7,8 +7,10 @@ time, the tick's hand poses, ``nan`` for an invalid hand, ``label`` = the frame'
 and reached poses ``ee_<side>_<field>`` (robot world, m and quaternion x, y, z, w);
 ``q_<joint>`` (rad) and ``dq_<joint>`` (rad/s); diagnostics ``qp_status``, ``qp_error``,
 ``limit_violations``, ``velocity_violations``, ``pos_err_<side>_m``,
-``ori_err_<side>_rad``, ``rejected_jump_<side>`` (0/1), ``invalid_reason``;
-``us_<stage>`` (µs) per :data:`TIMED_STAGES`.
+``ori_err_<side>_rad``, ``rejected_jump_<side>`` (0/1), ``invalid_reason``; ``action``
+(the action the tick used) and ``mode`` (the engaged assistance mode, ``""`` for
+mimicry); ``us_<stage>`` (µs) per :data:`TIMED_STAGES`. Reading tolerates recordings of
+earlier versions without ``action``, ``mode`` or some ``us_<stage>`` columns.
 
 Floats are written with ``repr`` (bit-exact round trip). Each row is flushed as soon as
 it is written, so a crash loses at most the tick being written. ``<path>.meta.json`` is
@@ -48,7 +50,8 @@ from qp_bimanual.input.trajectory_file import (
 _NAN7 = [math.nan] * 7
 _VALID_LABELS = frozenset(ACTION_LABELS)
 _RESERVED_META = ("joint_names", "columns", "package_version", "start_timestamp")
-_TEXT_COLUMNS = ("label", "qp_status", "qp_error", "invalid_reason")
+_TEXT_COLUMNS = ("label", "qp_status", "qp_error", "invalid_reason", "action", "mode")
+_OPTIONAL_TEXT = {"action": NULL_LABEL, "mode": ""}  # absent in older recordings: default
 
 
 def meta_path_for(path: str | os.PathLike[str]) -> Path:
@@ -67,7 +70,7 @@ def recording_columns(joint_names: Sequence[str]) -> tuple[str, ...]:
     cols += [f"pos_err_{side.label}_m" for side in SIDES]
     cols += [f"ori_err_{side.label}_rad" for side in SIDES]
     cols += [f"rejected_jump_{side.label}" for side in SIDES]
-    cols += ["invalid_reason"]
+    cols += ["invalid_reason", "action", "mode"]
     cols += [f"us_{stage}" for stage in TIMED_STAGES]
     return tuple(cols)
 
@@ -241,6 +244,7 @@ class RunRecorder:
         cells += [repr(v) for v in errs]
         cells += [str(int(bool(d.rejected_jumps[side]))) for side in SIDES]
         cells.append(_one_line(d.invalid_reason))
+        cells += [d.action, d.mode or ""]
         cells += [repr(float(d.timing_us.get(stage, math.nan))) for stage in TIMED_STAGES]
         return cells
 
@@ -294,6 +298,8 @@ class Recording:
     orientation_error_rad: np.ndarray  # (N, 2)
     rejected_jumps: np.ndarray  # (N, 2) bool
     invalid_reason: tuple[str, ...]
+    action: tuple[str, ...]  # the action each tick used
+    mode: tuple[str, ...]  # the engaged assistance mode ("" for mimicry)
     timing_us: dict[str, np.ndarray]  # stage -> (N,)
 
     def __len__(self) -> int:
@@ -319,18 +325,22 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         reader = csv.reader(f)
         header = [h.strip() for h in next(reader)]
         cols = {name: i for i, name in enumerate(header)}
-        text_idx = [cols[c] for c in _TEXT_COLUMNS if c in cols]
-        text_rows = [[row[j] for j in text_idx] for row in reader if row]
+        text_present = [c for c in _TEXT_COLUMNS if c in cols]
+        text_rows = [[row[cols[c]] for c in text_present] for row in reader if row]
     if "joint_names" in meta:
         joints = tuple(meta["joint_names"])
     else:
         joints = tuple(h[2:] for h in header if h.startswith("q_"))
     stages = [h[3:] for h in header if h.startswith("us_")]
-    expected = recording_columns(joints)
+    expected = [
+        c for c in recording_columns(joints) if not c.startswith("us_") and c not in _OPTIONAL_TEXT
+    ]
     missing = [c for c in expected if c not in cols]
     if missing:
         raise TrajectoryFileError(p, f"not a recording: missing column(s) {', '.join(missing)}", 1)
-    text = {c: tuple(r[k] for r in text_rows) for k, c in enumerate(_TEXT_COLUMNS)}
+    text = {c: tuple(r[k] for r in text_rows) for k, c in enumerate(text_present)}
+    for c, default in _OPTIONAL_TEXT.items():
+        text.setdefault(c, (default,) * len(text_rows))
     wanted = dict.fromkeys([*expected, *(f"us_{s}" for s in stages)])
     numeric = [c for c in wanted if c not in _TEXT_COLUMNS]
     try:  # the file's structure is already validated: parse the numbers in C
@@ -383,6 +393,8 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         orientation_error_rad=floats(sided("ori_err_{side}_rad")),
         rejected_jumps=floats(sided("rejected_jump_{side}")) != 0.0,
         invalid_reason=text["invalid_reason"],
+        action=text["action"],
+        mode=text["mode"],
         timing_us={s: floats([f"us_{s}"])[:, 0] for s in stages},
     )
     return recording

@@ -14,7 +14,7 @@ from qp_bimanual.errors import ConfigError, TrajectoryFileError
 from qp_bimanual.geometry import axis_angle_to_matrix, make_pose, matrix_to_quat
 from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.input import REQUIRED_COLUMNS, ReplaySource, read_trajectory
-from qp_bimanual.recorder import RunRecorder, read_recording, recording_columns
+from qp_bimanual.recorder import RunRecorder, meta_path_for, read_recording, recording_columns
 
 JOINTS = ("waist", "l_shoulder", "l_elbow", "r_shoulder", "r_elbow")
 META = {"robot": "test_bot", "dt": 0.01, "config": {"mode": "qp", "weights": [1.0, 2.5]}}
@@ -52,6 +52,8 @@ def make_command(
         timing_us={stage: float(rng.uniform(1.0, 100.0)) for stage in TIMED_STAGES},
         position_error_m=rng.uniform(0.0, 0.01, size=2),
         orientation_error_rad=rng.uniform(0.0, 0.1, size=2),
+        action="fixed_offset" if tick % 2 else "null",
+        mode="fixed_offset" if tick % 2 else None,
     )
     return Command(
         t=t,
@@ -170,9 +172,30 @@ def test_read_recording_returns_what_was_written(tmp_path: Path) -> None:
         assert r.orientation_error_rad[i].tolist() == d.orientation_error_rad.tolist()
         assert r.rejected_jumps[i].tolist() == d.rejected_jumps.tolist()
         assert r.invalid_reason[i] == d.invalid_reason.replace("\n", " ")
+        assert r.action[i] == d.action and r.mode[i] == (d.mode or "")
         for stage in TIMED_STAGES:
             assert r.timing_us[stage][i] == d.timing_us[stage]
         assert r.labels[i] == (c.hand_frame.label or "null")
+
+
+def test_older_recordings_without_new_columns_still_read(tmp_path: Path) -> None:
+    """A recording of an earlier version (no action/mode columns, no us_classify)
+    reads, with the action defaulting to null and the mode to mimicry."""
+    path = tmp_path / "run.csv"
+    with RunRecorder(path, JOINTS, META) as rec:
+        for cmd in commands():
+            rec.write(cmd)
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    drop = {header.index(c) for c in ("action", "mode", "us_classify")}
+    old = tmp_path / "old.csv"
+    rows = [",".join(c for k, c in enumerate(line.split(",")) if k not in drop) for line in lines]
+    # rows with quoted commas (the invalid reason) would split wrongly: keep them out
+    old.write_text("\n".join(r for r in rows if '"' not in r) + "\n")
+    meta_path_for(old).write_text(meta_path_for(path).read_text())
+    r = read_recording(old)
+    assert set(r.action) == {"null"} and set(r.mode) == {""}
+    assert "classify" not in r.timing_us and "qp" in r.timing_us
 
 
 def test_replaying_a_recording_reproduces_its_hand_frames(tmp_path: Path) -> None:
