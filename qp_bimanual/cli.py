@@ -1,4 +1,4 @@
-"""Command line: ``qp-bimanual demo | replay | bench | modes | generate-data | train |
+"""Command line: ``qp-bimanual demo | run | replay | bench | modes | generate-data | train |
 evaluate-classifier | robots``."""
 
 from __future__ import annotations
@@ -114,7 +114,17 @@ def _make_controller(args: argparse.Namespace):
     return SharedController(robot, config, classifier)
 
 
-def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int:
+def _run(
+    args: argparse.Namespace,
+    source=None,
+    *,
+    realtime: bool,
+    meta: dict,
+    scenario_name: str | None = None,
+) -> int:
+    """Run ``source`` (or the scenario ``scenario_name``) through a controller built
+    from ``args``, with the viewer / recorder the options ask for; print or write the
+    summary."""
     import dataclasses
 
     from qp_bimanual.conditions import assist_text
@@ -123,12 +133,26 @@ def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int
 
     controller = _make_controller(args)
     sinks = []
+    scenario = None
+    if scenario_name is not None:
+        from qp_bimanual.scenarios import scenario_class
+
+        scenario = scenario_class(scenario_name)(
+            controller.T_world_ee,
+            controller.robot.description.R_world_tracking,
+            controller.retargeter.scale,
+            args.seed,
+        )
+        source = scenario.source()
+        sinks.append(scenario)  # before the viewer: it moves the objects the viewer draws
     viewer = None
     if not args.headless or args.record:
         from qp_bimanual.viewer import MeshcatViewer
 
         viewer = MeshcatViewer(controller.robot, record_path=args.record)
         print(f"meshcat viewer: {viewer.url}", flush=True)
+        if scenario is not None:
+            viewer.show_objects(scenario.objects)
         sinks.append(viewer)
     recorder = None
     if args.log:
@@ -161,13 +185,41 @@ def _run(args: argparse.Namespace, source, *, realtime: bool, meta: dict) -> int
         html = viewer.close()
         if html is not None:
             print(f"HTML replay written to {html}", file=sys.stderr)
+    if scenario is not None:
+        from qp_bimanual.scenarios import report
+
+        result = report(scenario, summary, args.seed)
+        text, human = json.dumps(result, indent=2), _human_report(result, summary)
+    else:
+        text, human = summary.to_json(), summary.human()
     if args.json == "-":
-        print(summary.to_json())
+        print(text)
     else:
         if args.json:
-            Path(args.json).write_text(summary.to_json() + "\n")
-        print(summary.human())
+            Path(args.json).write_text(text + "\n")
+        print(human)
     return 0
+
+
+def _human_report(result: dict, summary) -> str:
+    metrics = ", ".join(
+        f"{k} {v:.1f}" if isinstance(v, float) else f"{k} {v}" for k, v in result["metrics"].items()
+    )
+    return "\n".join(
+        [
+            f"scenario {result['scenario']} (seed {result['seed']}, simulated operator): "
+            f"{result['success']} of {result['s_max']} in {result['time_s']:.1f} s, "
+            f"score {result['score']:.3f}",
+            f"task metrics: {metrics}",
+            summary.human(),
+        ]
+    )
+
+
+def cmd_run(args: argparse.Namespace) -> int:
+    args.duration = None
+    meta = {"scenario": args.name, "seed": args.seed}
+    return _run(args, realtime=not args.headless, meta=meta, scenario_name=args.name)
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -342,6 +394,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--seed", type=int, default=0, help="simulated operator and motion seed (default 0)"
     )
     demo.set_defaults(func=cmd_demo)
+
+    run = sub.add_parser("run", help="run a task scenario (simulated operator) and score it")
+    run.add_argument("name", help="scenario: trash_bin")
+    _add_robot_options(run)
+    _add_output_options(run)
+    run.add_argument("--seed", type=int, default=0, help="simulated operator and motion seed")
+    run.set_defaults(func=cmd_run)
 
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
     replay.add_argument("file", type=Path, help="hand-trajectory file (SPEC section 9 format)")

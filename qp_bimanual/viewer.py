@@ -11,8 +11,10 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -20,6 +22,9 @@ from qp_bimanual.command import Command
 from qp_bimanual.deps import require
 from qp_bimanual.hands import SIDES
 from qp_bimanual.robot.loader import LoadedRobot
+
+if TYPE_CHECKING:
+    from qp_bimanual.scenarios.world import Box
 
 GOAL_TRIAD_LENGTH = 0.08  # [m]
 HAND_BOX_SIZE = (0.09, 0.03, 0.09)  # [m] a flat hand-sized box (x, y, z)
@@ -72,6 +77,7 @@ class _Frame:
     mode: str | None
     T_proxy: np.ndarray | None
     handover: bool
+    objects: dict[str, np.ndarray]  # scenario box name -> pose
 
 
 def _translation(x: float, y: float, z: float) -> np.ndarray:
@@ -157,6 +163,7 @@ class MeshcatViewer:
                 g.MeshLambertMaterial(color=HANDOVER_GOAL_COLOR, opacity=0.6, transparent=True),
             )
             self.vis["handover"][side.label].set_property("visible", False)
+        self.objects: list = []  # scenario boxes (qp_bimanual.scenarios.world.Box), drawn live
         self.shown_mode: str | None = None  # the mode plate now visible
         self.shown_overlays = {"proxy": False, "handover": False}
         self._set_camera()
@@ -196,6 +203,19 @@ class MeshcatViewer:
             else:
                 hand.set_property("visible", False)
 
+    def show_objects(self, boxes: Sequence[Box]) -> None:
+        """Draw a scenario's boxes; their poses are re-read at every update (the scenario
+        moves them), so put the scenario before the viewer among the session's sinks."""
+        from meshcat import geometry as g
+
+        self.objects = list(boxes)
+        for box in self.objects:
+            material = g.MeshLambertMaterial(
+                color=box.color, opacity=box.opacity, transparent=box.opacity < 1.0
+            )
+            self.vis["objects"][box.name].set_object(g.Box(box.size), material)
+            self.vis["objects"][box.name].set_transform(box.T_world_box)
+
     def _show_assistance(self, command: Command) -> None:
         """Mode plate, proxy frame and handover goals; meshcat messages only on change."""
         mode = command.diagnostics.mode
@@ -225,6 +245,8 @@ class MeshcatViewer:
             self.display_q(command.q)
             self._show_poses(self.vis, command.T_world_goal, command.T_world_hand)
             self._show_assistance(command)
+            for box in self.objects:
+                self.vis["objects"][box.name].set_transform(box.T_world_box)
         if (
             self.record_path is not None
             and command.t - self._last_frame_t >= self._record_period - 1e-9
@@ -244,6 +266,7 @@ class MeshcatViewer:
                     command.diagnostics.mode if command.diagnostics.mode in MODE_STYLE else None,
                     None if command.T_world_proxy is None else command.T_world_proxy.copy(),
                     handover,
+                    {box.name: box.T_world_box.copy() for box in self.objects},
                 )
             )
 
@@ -270,12 +293,18 @@ class MeshcatViewer:
                         pose = _PLATE_POSE if mode == f.mode else _AWAY
                         frame["mode"][str(mode)].set_transform(pose)
                     frame["proxy"].set_transform(_AWAY if f.T_proxy is None else f.T_proxy)
+                    for name, T in f.objects.items():
+                        frame["objects"][name].set_transform(T)
         finally:
             self.viz.viewer = live_viewer
-        for name in ("proxy", *(f"handover/{side.label}" for side in SIDES)):
-            self.vis[name].set_property("visible", True)  # placed by the animation
-        for mode in MODE_STYLE:
-            self.vis["mode"][str(mode)].set_property("visible", True)
+        # The animation places these; their static pose is "away" as well, because a
+        # track that never changes (a mode that never engaged) may be dropped by the
+        # player, leaving the object where it was last put live.
+        overlays = [self.vis["proxy"], *(self.vis["handover"][side.label] for side in SIDES)]
+        overlays += [self.vis["mode"][str(mode)] for mode in MODE_STYLE]
+        for node in overlays:
+            node.set_transform(_AWAY)
+            node.set_property("visible", True)
         self.vis.set_animation(anim, play=True, repetitions=1)
         time.sleep(0.2)  # let the server apply the animation before snapshotting
         path = Path(path)

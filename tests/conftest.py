@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import subprocess
+import sys
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -30,3 +34,11 @@ def hand_frame(t: float, position: np.ndarray, R: np.ndarray | None = None) -> H
 
 
 REST_HANDS = np.array([[0.35, 0.2, 1.0], [0.35, -0.2, 1.0]])  # [m] operator frame
+
+
+def run_scenario_script(name: str, *args: str) -> subprocess.CompletedProcess:
+    """Run ``python scenarios/<name>.py ARGS`` from the checkout (a real process)."""
+    script = Path(__file__).resolve().parent.parent / "scenarios" / f"{name}.py"
+    return subprocess.run(
+        [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300
+    )

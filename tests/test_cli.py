@@ -13,6 +13,7 @@ import pytest
 from qp_bimanual.cli import main
 from qp_bimanual.input import REQUIRED_COLUMNS, SimulatedOperatorSource, write_trajectory
 from qp_bimanual.recorder import read_recording
+from tests.conftest import run_scenario_script
 
 SUMMARY_KEYS = {
     "ticks", "invalid_samples", "tracking_error_mm", "tracking_error_deg", "limit_violations",
@@ -40,11 +41,7 @@ def test_demo_headless_runs_to_completion() -> None:
 
 def test_scenario_script_runs_from_a_checkout() -> None:
     """`python scenarios/demo.py --headless` runs like `qp-bimanual demo --headless`."""
-    script = Path(__file__).resolve().parent.parent / "scenarios" / "demo.py"
-    out = subprocess.run(
-        [sys.executable, str(script), "--headless", "--duration", "1"],
-        capture_output=True, text=True, timeout=300,
-    )  # fmt: skip
+    out = run_scenario_script("demo", "--headless", "--duration", "1")
     assert out.returncode == 0, out.stderr
     assert "101 ticks" in out.stdout
 

@@ -6,6 +6,7 @@ from qp_bimanual.input.simulated_operator import (
     OperatorStyle,
     SimulatedOperator,
     SimulatedOperatorSource,
+    TaskOperator,
     generate_dataset,
     min_jerk,
 )
@@ -28,6 +29,7 @@ __all__ = [
     "OperatorStyle",
     "SimulatedOperator",
     "SimulatedOperatorSource",
+    "TaskOperator",
     "generate_dataset",
     "HAND_COLUMNS",
     "LABEL_COLUMN",

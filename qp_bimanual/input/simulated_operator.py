@@ -57,7 +57,7 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from functools import partial
 from pathlib import Path
@@ -1555,46 +1555,204 @@ class SimulatedOperator:
             sample.
         """
         duration = _check_positive("duration", duration)
-        rate = _check_positive("rate_hz", rate_hz)
-        jitter = float(jitter)
-        if not 0.0 <= jitter < 0.5:
-            raise ConfigError(f"jitter must be in [0, 0.5) (fraction of a period), got {jitter!r}")
-        drop = float(drop_probability)
-        if not 0.0 <= drop < 1.0:
-            raise ConfigError(f"drop_probability must be in [0, 1), got {drop_probability!r}")
-        n = int(math.floor(duration * rate + 1e-9)) + 1
-        t = np.arange(n) / rate
-        if jitter > 0.0:
-            noise = self._rng(2).normal(0.0, jitter, n)
-            t = np.clip(t + np.clip(noise, -0.45, 0.45) / rate, 0.0, duration)
-        if drop > 0.0:
-            keep = self._rng(3).random(n) >= drop
-            if not keep.any():
-                keep[0] = True
-            t = t[keep]
+        t = _sample_times(duration, rate_hz, jitter, drop_probability, self._rng)
         segments = self._segments(float(t[-1]) + 1e-9)
-        starts = np.array([s.start for s in segments])
-        index = np.searchsorted(starts, t, side="right") - 1
-        position = np.empty((t.shape[0], 2, 3))
-        quat = np.empty((t.shape[0], 2, 4))
-        labels: list[str] = [NULL_LABEL] * t.shape[0]
-        bounds = np.searchsorted(index, np.arange(len(segments) + 1), side="left")
-        for k, seg in enumerate(segments):
-            lo, hi = int(bounds[k]), int(bounds[k + 1])
-            if hi <= lo:
-                continue
-            position[lo:hi], quat[lo:hi] = seg.evaluate(t[lo:hi] - seg.start)
-            labels[lo:hi] = [seg.label] * (hi - lo)
-        dp, dr = _Noise(self.style, self.config, self._rng(1)).evaluate(t)
-        position += dp
-        for side in SIDES:
-            rot = Rotation.from_rotvec(dr[:, side]) * Rotation.from_quat(quat[:, side])
-            q = rot.as_quat()
-            # no sign flips: keep every quaternion in the previous one's hemisphere
-            flip = np.concatenate([[q[0, 3] < 0.0], np.sum(q[1:] * q[:-1], axis=1) < 0.0])
-            sign = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
-            quat[:, side] = q * sign[:, None]
-        return HandTrajectory.from_arrays(t, position, quat, labels)
+        return _sample(segments, t, _Noise(self.style, self.config, self._rng(1)))
+
+
+def _sample_times(
+    duration: float,
+    rate_hz: float,
+    jitter: float,
+    drop_probability: float,
+    rng: Callable[[int], np.random.Generator],
+) -> np.ndarray:
+    """Sample times [s] on ``[0, duration]`` at ``rate_hz``, jittered and thinned with
+    the random streams 2 and 3 of ``rng`` (see :meth:`SimulatedOperator.generate`)."""
+    rate = _check_positive("rate_hz", rate_hz)
+    jitter = float(jitter)
+    if not 0.0 <= jitter < 0.5:
+        raise ConfigError(f"jitter must be in [0, 0.5) (fraction of a period), got {jitter!r}")
+    drop = float(drop_probability)
+    if not 0.0 <= drop < 1.0:
+        raise ConfigError(f"drop_probability must be in [0, 1), got {drop_probability!r}")
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    t = np.arange(n) / rate
+    if jitter > 0.0:
+        noise = rng(2).normal(0.0, jitter, n)
+        t = np.clip(t + np.clip(noise, -0.45, 0.45) / rate, 0.0, duration)
+    if drop > 0.0:
+        keep = rng(3).random(n) >= drop
+        if not keep.any():
+            keep[0] = True
+        t = t[keep]
+    return t
+
+
+def _sample(segments: Sequence[_Segment], t: np.ndarray, noise: _Noise) -> HandTrajectory:
+    """The labelled trajectory of ``segments`` at times ``t`` with tremor and drift."""
+    starts = np.array([s.start for s in segments])
+    index = np.searchsorted(starts, t, side="right") - 1
+    position = np.empty((t.shape[0], 2, 3))
+    quat = np.empty((t.shape[0], 2, 4))
+    labels: list[str] = [NULL_LABEL] * t.shape[0]
+    bounds = np.searchsorted(index, np.arange(len(segments) + 1), side="left")
+    for k, seg in enumerate(segments):
+        lo, hi = int(bounds[k]), int(bounds[k + 1])
+        if hi <= lo:
+            continue
+        position[lo:hi], quat[lo:hi] = seg.evaluate(t[lo:hi] - seg.start)
+        labels[lo:hi] = [seg.label] * (hi - lo)
+    dp, dr = noise.evaluate(t)
+    position += dp
+    for side in SIDES:
+        rot = Rotation.from_rotvec(dr[:, side]) * Rotation.from_quat(quat[:, side])
+        q = rot.as_quat()
+        # no sign flips: keep every quaternion in the previous one's hemisphere
+        flip = np.concatenate([[q[0, 3] < 0.0], np.sum(q[1:] * q[:-1], axis=1) < 0.0])
+        sign = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
+        quat[:, side] = q * sign[:, None]
+    return HandTrajectory.from_arrays(t, position, quat, labels)
+
+
+SPEEDS = ("transition", "reach", "carry")  # named peak-speed ranges of TaskOperator moves
+
+
+class TaskOperator:
+    """A simulated person performing a *scripted* task: the scenarios' operator.
+
+    The same person model as :class:`SimulatedOperator` (style-scaled speeds, skewed
+    velocity profiles, timing variability, tremor, drift), with the targets given by the
+    task instead of the random grammar. Build the script with :meth:`move`,
+    :meth:`carry` and :meth:`hold` (each appends one labelled segment, starting where the
+    last one ended), then sample it with :meth:`generate`. Positions are in the
+    operator's tracking frame [m]; the operator starts at their rest pose.
+
+    Aiming is imperfect: each move lands ``aim_error`` (RMS, m, per hand) off its target
+    and a corrective submovement removes ``correction`` of that error before the hands
+    stop, as people correct a reach with visual feedback.
+    """
+
+    def __init__(
+        self,
+        style: OperatorStyle,
+        seed: int,
+        config: GeneratorConfig | None = None,
+        aim_error: float = 0.0,
+        correction: float = 0.8,
+    ) -> None:
+        if not isinstance(style, OperatorStyle):
+            raise ConfigError(f"style must be an OperatorStyle, got {type(style)!r}")
+        self.style = style
+        self.seed = _check_seed(seed)
+        self.config = config if config is not None else GeneratorConfig()
+        if not (math.isfinite(aim_error) and aim_error >= 0.0):
+            raise ConfigError(f"aim_error must be >= 0 m, got {aim_error!r}")
+        if not 0.0 <= correction <= 1.0:
+            raise ConfigError(f"correction must be in [0, 1], got {correction!r}")
+        self.aim_error, self.correction = aim_error, correction
+        self._planner = _Planner(style, self.config, self._rng(0))
+        self.start_position = self._planner.pos.copy()  # (2, 3) [m] at t = 0
+
+    def _rng(self, stream: int) -> np.random.Generator:
+        return np.random.default_rng(np.random.SeedSequence([self.seed, stream]))
+
+    @property
+    def position(self) -> np.ndarray:
+        """(2, 3) nominal hand positions [m] at the end of the script so far."""
+        return self._planner.pos.copy()
+
+    @property
+    def duration(self) -> float:
+        """Length of the script so far [s]."""
+        return self._planner.t
+
+    def _emit(self, kind: str, label: str, end: float, motion: _Motion) -> SegmentInfo:
+        try:
+            seg = self._planner._emit(kind, label, end, motion)
+        except _Infeasible:
+            raise ConfigError(
+                f"task step {kind!r} leaves the operator's workspace or brings the hands "
+                "closer than min_hand_distance; move the task's targets"
+            ) from None
+        return SegmentInfo(seg.kind, seg.label, seg.start, seg.start + seg.duration, None)
+
+    def move(
+        self,
+        targets: Mapping[Side, np.ndarray],
+        label: str = NULL_LABEL,
+        kind: str = "move",
+        speed: str = "transition",
+        turn: Mapping[Side, np.ndarray] | None = None,
+        pause: float = 0.2,
+    ) -> SegmentInfo:
+        """The hands in ``targets`` move there (the others stay still), each with a
+        profiled move at a ``speed`` drawn from the named range (``transition``,
+        ``reach`` or ``carry`` peak speeds of the config, × the style), turning by the
+        world rotation vectors in ``turn``; then a ``pause`` [s] (timing-varied)."""
+        if speed not in SPEEDS:
+            raise ConfigError(f"speed must be one of {SPEEDS}, got {speed!r}")
+        pl, c = self._planner, self.config
+        speed_range = {
+            "transition": c.transition_peak_speed,
+            "reach": c.reach_peak_speed,
+            "carry": c.carry_peak_speed,
+        }[speed]
+        plans = [_STILL, _STILL]
+        for side, target in targets.items():
+            target = np.asarray(target, dtype=float)
+            miss = pl.rng.normal(0.0, self.aim_error / math.sqrt(3.0), 3)
+            dr = np.zeros(3) if turn is None or side not in turn else np.asarray(turn[side])
+            main = pl._move(target + miss - pl.pos[side], pl._speed(speed_range), 0.0, dr)
+            moves = [main]
+            if self.aim_error > 0.0 and self.correction > 0.0:
+                fix = -self.correction * miss
+                start = main.start + 0.8 * main.duration
+                moves.append(_Move(start, pl.rng.uniform(0.25, 0.4), fix, np.zeros(3)))
+            plans[side] = _HandPlan(tuple(moves))
+        end = max(plan.end for plan in plans) + pl._time(pause)
+        return self._emit(kind, label, end, _HandsMotion(tuple(plans)))
+
+    def carry(
+        self, moves: Sequence[tuple[np.ndarray, np.ndarray]], kind: str = "carry"
+    ) -> SegmentInfo:
+        """Both hands carry one rigid object (``fixed_offset``): overlapping
+        submovements of its centre by ``dc`` [m] turning it about its centre by the world
+        rotation vector ``dr`` [rad], at carry speeds."""
+        pl = self._planner
+        out: list[_Move] = []
+        t0 = 0.0
+        for dc, dr in moves:
+            move = pl._move(np.asarray(dc, float), pl._speed(self.config.carry_peak_speed), t0,
+                            np.asarray(dr, float), min_duration=0.6)  # fmt: skip
+            out.append(move)
+            t0 = move.start + move.duration * pl.rng.uniform(0.6, 0.85)
+        if not out:
+            raise ConfigError("carry needs at least one (dc, dr) submovement")
+        end = max(m.end for m in out) + pl._time(0.1)
+        return self._emit(kind, _FIXED, end, _RigidMotion(tuple(out)))
+
+    def hold(self, duration: float, label: str = NULL_LABEL, kind: str = "idle") -> SegmentInfo:
+        """Both hands still for ``duration`` [s] (tremor and drift only)."""
+        duration = _check_positive("duration", duration)
+        return self._emit(kind, label, duration, _HandsMotion((_STILL, _STILL)))
+
+    def plan(self) -> tuple[SegmentInfo, ...]:
+        """The script's segments so far."""
+        return tuple(
+            SegmentInfo(s.kind, s.label, s.start, s.start + s.duration, s.active)
+            for s in self._planner.segments
+        )
+
+    def generate(
+        self, rate_hz: float = 100.0, jitter: float = 0.0, drop_probability: float = 0.0
+    ) -> HandTrajectory:
+        """The script sampled at ``rate_hz`` (jitter and drops as in
+        :meth:`SimulatedOperator.generate`), with the person's tremor and drift."""
+        if not self._planner.segments:
+            raise ConfigError("the task script is empty: add moves before generating")
+        t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
+        return _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
 
 
 class SimulatedOperatorSource(ReplaySource):

@@ -1,0 +1,145 @@
+"""Study 2, fixed offset: move a bin resting between the two hands (no grippers) from
+a table in front to a table on the left.
+
+The operator approaches the bin's two sides, closes the hands onto them, carries the bin
+(lift, move left while turning it towards the left table, lower) and lets go.
+
+Rules and their tolerances:
+* **Contact**: a palm touches a side when its end effector is within CONTACT_TOL of the
+  side's centre. A palm is about 8 cm across; a grip further off-centre would tip the bin.
+* **Grip**: both palms in contact and the palms no further apart than the bin's width
+  plus SQUEEZE_TOL. Held only by friction, a bin needs the palms pressed onto it.
+* **Slip**: while carried, the bin follows the frame between the two end effectors. It
+  is lost when the left end effector moves more than SLIP_TOL, in the right one's frame,
+  from where it was at the grip, by the palms opening or shearing. That is about the give
+  of a squeezed plastic bin before friction fails. Squeezing tighter does not lose it.
+* **Placed**: it counts as placed when the grip ends (hands open, or a slip) with the
+  bin's bottom within PLACE_HEIGHT_TOL of the left table top and its centre within
+  PLACE_TOL of the target. Otherwise it is dropped, and the trial fails.
+
+Success: 1 of 1 (the bin placed); time: when it was placed.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from qp_bimanual.command import Command
+from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
+from qp_bimanual.scenarios.world import Box, grip_frame, pose, relative_position
+
+BIN_SIZE = (0.24, 0.30, 0.22)  # [m] depth (x), width between the palms (y), height
+TABLE_TOP = 0.90  # [m] both tables
+FRONT_BIN = (0.50, 0.0)  # [m] bin centre on the front table (x, y)
+LEFT_BIN = (0.36, 0.26, 0.5)  # [m, m, rad] target centre and yaw on the left table
+LIFT = 0.08  # [m] the carry's lift
+APPROACH_GAP = 0.06  # [m] the palms' clearance from the sides before closing in
+RELEASE_GAP = 0.05  # [m] how far each palm opens to let go
+CONTACT_TOL = 0.03  # [m]
+SQUEEZE_TOL = 0.012  # [m]
+SLIP_TOL = 0.015  # [m]
+PLACE_HEIGHT_TOL = 0.03  # [m]
+PLACE_TOL = 0.06  # [m]
+
+
+class TrashBin(Scenario):
+    name = "trash_bin"
+    s_max = 1
+    t_max = 120.0  # [s] the paper's two-minute trial
+
+    def script(self) -> None:
+        w, h = BIN_SIZE[1], BIN_SIZE[2]
+        self.bin = Box("bin", BIN_SIZE, pose(*FRONT_BIN, TABLE_TOP + h / 2), 0x4F7F3F)
+        front = Box("front_table", (0.4, 0.7, 0.04), pose(0.55, 0.0, TABLE_TOP - 0.02), 0xB08850)
+        left = Box("left_table", (0.45, 0.4, 0.04), pose(0.30, 0.42, TABLE_TOP - 0.02), 0xB08850)
+        self.target = pose(LEFT_BIN[0], LEFT_BIN[1], TABLE_TOP + h / 2, LEFT_BIN[2])
+        self.left_table = left
+        self.objects = [front, left, self.bin]
+        self.state = "on_table"
+        self.t_grip = self.t_placed = math.nan
+        self.T_grip_bin = np.eye(4)
+        self.relative_at_grip = np.zeros(3)
+        self.max_slip = 0.0
+        self.place_error = math.nan
+
+        op = self.operator
+        centre = self.bin.centre
+        y_hat = np.array([0.0, 1.0, 0.0])
+        out = {Side.LEFT: 1.0, Side.RIGHT: -1.0}
+        op.hold(1.0)
+        self.hands_to(
+            {s: centre + out[s] * (w / 2 + APPROACH_GAP) * y_hat for s in SIDES},
+            kind="approach",
+        )
+        self.hands_to({s: centre + out[s] * (w / 2) * y_hat for s in SIDES}, kind="grasp")
+        target = self.target[:3, 3]
+        lift = np.array([0.0, 0.0, LIFT])
+        turn = np.array([0.0, 0.0, LEFT_BIN[2]])
+        op.carry([(lift, np.zeros(3)), (target - centre, turn), (-lift, np.zeros(3))])
+        hands = op.position
+        opened = {s: hands[s] + out[s] * RELEASE_GAP * self._target_y() for s in SIDES}
+        op.move(opened, kind="release")
+        op.move({s: op.start_position[s] for s in SIDES}, kind="rest")
+        op.hold(0.5)
+
+    def _target_y(self) -> np.ndarray:
+        return self.target[:3, 1]
+
+    def write(self, command: Command) -> None:
+        self.t = command.t
+        T_ee = command.T_world_ee
+        if self.state == "on_table":
+            half_width = 0.5 * BIN_SIZE[1] * self.bin.T_world_box[:3, 1]
+            sides = {
+                Side.LEFT: self.bin.centre + half_width,
+                Side.RIGHT: self.bin.centre - half_width,
+            }
+            touching = all(np.linalg.norm(T_ee[s, :3, 3] - sides[s]) < CONTACT_TOL for s in SIDES)
+            gap = float(np.linalg.norm(T_ee[0, :3, 3] - T_ee[1, :3, 3]))
+            if touching and gap <= BIN_SIZE[1] + SQUEEZE_TOL:
+                self.state, self.t_grip = "carried", command.t
+                self.T_grip_bin = np.linalg.inv(grip_frame(T_ee)) @ self.bin.T_world_box
+                self.relative_at_grip = relative_position(T_ee)
+        elif self.state == "carried":
+            slip = _slip(relative_position(T_ee), self.relative_at_grip)
+            self.max_slip = max(self.max_slip, slip)
+            if slip <= SLIP_TOL:
+                self.bin.T_world_box = grip_frame(T_ee) @ self.T_grip_bin
+                return
+            # the grip ends: placed on the left table, or dropped
+            bottom = self.bin.T_world_box[2, 3] - 0.5 * BIN_SIZE[2]
+            self.place_error = float(np.linalg.norm(self.bin.centre[:2] - self.target[:2, 3]))
+            if abs(bottom - TABLE_TOP) <= PLACE_HEIGHT_TOL and self.place_error <= PLACE_TOL:
+                self.state, self.t_placed = "placed", command.t
+                self.bin.T_world_box[2, 3] = TABLE_TOP + 0.5 * BIN_SIZE[2]
+            else:
+                self.state = "dropped"
+                self.bin.T_world_box[2, 3] = 0.5 * BIN_SIZE[2]  # on the floor
+
+    def outcome(self) -> ScenarioOutcome:
+        placed = self.state == "placed"
+        return ScenarioOutcome(
+            successes=int(placed),
+            s_max=self.s_max,
+            time_s=self.t_placed if placed else self.t_max,
+            t_max=self.t_max,
+            metrics={
+                "state": self.state,
+                "grip_time_s": self.t_grip,
+                "max_grip_slip_mm": 1e3 * self.max_slip,
+                "place_error_mm": 1e3 * self.place_error,
+            },
+        )
+
+
+def _slip(relative: np.ndarray, at_grip: np.ndarray) -> float:
+    """How far the grip has opened or sheared [m]: the change of the left end effector's
+    position in the right one's frame, without its squeezing (inward) part."""
+    axis = at_grip / np.linalg.norm(at_grip)
+    change = relative - at_grip
+    along = float(change @ axis)
+    shear = change - along * axis
+    return math.hypot(max(along, 0.0), float(np.linalg.norm(shear)))

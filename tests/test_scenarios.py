@@ -1,0 +1,120 @@
+"""Task scenarios: the trash bin runs headless from the command line and as a script,
+succeeds with oracle labels and all assistance on, is deterministic per seed, and its
+rules (grip, slip, place) behave as documented on hand-made end-effector poses."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from qp_bimanual.cli import main
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.hands import Side
+from qp_bimanual.robot import load_robot
+from qp_bimanual.scenarios import TrashBin, scenario_class
+from qp_bimanual.scenarios.trash_bin import BIN_SIZE, SLIP_TOL, TABLE_TOP
+from qp_bimanual.scenarios.world import pose
+from tests.conftest import run_scenario_script
+
+RUN_KEYS = {
+    "scenario", "condition", "assist", "classifier", "seed", "success", "s_max", "time_s",
+    "score", "metrics", "classification", "timing", "limit_violations",
+    "velocity_violations", "qp_failures",
+}  # fmt: skip
+
+
+def _json(capsys, *args: str) -> dict:
+    assert main(["run", "trash_bin", "--headless", "--json", "-", *args]) == 0
+    return json.loads(capsys.readouterr().out)
+
+
+def test_trash_bin_succeeds_assisted_and_reports_the_documented_keys(capsys) -> None:
+    """Oracle labels, all assistance: the bin reaches the left table (seed 0) with the
+    robot inside its limits; the JSON has the documented keys and a score in [1, 2]."""
+    result = _json(capsys, "--classifier", "oracle")
+    assert set(result) >= RUN_KEYS
+    assert result["success"] == result["s_max"] == 1
+    assert 1.0 < result["score"] <= 2.0 and result["time_s"] < result["t_max"]
+    assert result["metrics"]["state"] == "placed"
+    assert result["limit_violations"] == result["velocity_violations"] == 0
+    assert result["qp_failures"] == 0
+    assert result["mode_ticks"].get("fixed_offset", 0) > 100
+    assert {"median", "p99"} <= set(result["timing"]["tick_us"])
+
+
+def test_same_seed_same_result_and_ablation_changes_the_grip(capsys) -> None:
+    """Two runs of one seed agree exactly; unassisted, the carried bin's grip opens
+    further (the targeted metric moves) and the trial fails on this seed."""
+    first = _json(capsys, "--seed", "1")
+    again = _json(capsys, "--seed", "1")
+    for key in ("success", "time_s", "score", "metrics", "classification"):
+        assert first[key] == again[key]
+    off = _json(capsys, "--seed", "1", "--condition", "unassisted")
+    assert off["success"] == 0 and off["metrics"]["state"] == "dropped"
+    assert first["success"] == 1
+
+
+def test_runs_as_a_script_from_a_checkout() -> None:
+    """`python scenarios/trash_bin.py --headless` runs like `qp-bimanual run trash_bin`."""
+    out = run_scenario_script("trash_bin", "--headless", "--classifier", "oracle")
+    assert out.returncode == 0, out.stderr
+    assert "scenario trash_bin" in out.stdout and "1 of 1" in out.stdout
+
+
+def _scenario() -> TrashBin:
+    robot = load_robot("qpb-torso")
+    T = np.tile(np.eye(4), (2, 1, 1))
+    T[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
+    T[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    return TrashBin(T, robot.description.R_world_tracking, 1.0, seed=0)
+
+
+class _Tick:
+    """The part of a Command the rules read: time and end-effector poses (both turned
+    by ``R``, as when the hands carry the bin round)."""
+
+    def __init__(self, t: float, left, right, R: np.ndarray | None = None) -> None:
+        self.t = t
+        self.T_world_ee = np.tile(np.eye(4), (2, 1, 1))
+        self.T_world_ee[Side.LEFT, :3, 3] = left
+        self.T_world_ee[Side.RIGHT, :3, 3] = right
+        if R is not None:
+            self.T_world_ee[:, :3, :3] = R
+
+
+def test_rules_grip_carry_slip_and_place() -> None:
+    """Palms on the sides grip the bin; it follows them; a squeeze keeps it; opening by
+    more than SLIP_TOL above the left table's target places it, elsewhere drops it."""
+    sc = _scenario()
+    c = sc.bin.centre.copy()
+    half = np.array([0.0, BIN_SIZE[1] / 2, 0.0])
+    sc.write(_Tick(0.0, c + half + [0, 0.2, 0], c - half - [0, 0.2, 0]))  # far: no grip
+    assert sc.state == "on_table"
+    sc.write(_Tick(0.1, c + half, c - half))
+    assert sc.state == "carried"
+    lift = np.array([0.0, 0.0, 0.05])
+    sc.write(_Tick(0.2, c + half + lift - [0, 0.005, 0], c - half + lift))  # squeeze 5 mm
+    assert sc.state == "carried" and sc.bin.centre[2] == pytest.approx(c[2] + 0.05, abs=3e-3)
+    opened = np.array([0.0, SLIP_TOL + 0.005, 0.0])
+    sc.write(_Tick(0.3, c + half + lift + opened, c - half + lift))  # let go mid-air
+    assert sc.state == "dropped" and sc.outcome().successes == 0
+    placed = _scenario()
+    target = placed.target[:3, 3]
+    y = placed.target[:3, 1] * BIN_SIZE[1] / 2
+    c = placed.bin.centre.copy()
+    placed.write(_Tick(0.1, c + half, c - half))
+    R = placed.target[:3, :3]  # the hands turn with the bin
+    placed.write(_Tick(0.2, target + y, target - y, R))  # carried onto the target
+    assert abs(placed.bin.centre[2] - (TABLE_TOP + BIN_SIZE[2] / 2)) < 1e-6
+    placed.write(_Tick(0.3, target + 1.2 * y, target - 1.2 * y, R))  # the palms open
+    outcome = placed.outcome()
+    assert placed.state == "placed" and outcome.successes == 1 and outcome.time_s == 0.3
+    assert outcome.score == pytest.approx(1.0 + (120.0 - 0.3) / 120.0)
+
+
+def test_unknown_scenario_is_a_clear_error() -> None:
+    with pytest.raises(ConfigError, match="unknown scenario 'juggling'; known: trash_bin"):
+        scenario_class("juggling")
+    assert pose(0, 0, 0).shape == (4, 4)
