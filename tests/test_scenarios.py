@@ -114,7 +114,53 @@ def test_rules_grip_carry_slip_and_place() -> None:
     assert outcome.score == pytest.approx(1.0 + (120.0 - 0.3) / 120.0)
 
 
+def test_open_bottle_completes_its_cycles_assisted(capsys) -> None:
+    """Oracle labels, all assistance (seed 0): three open/close cycles, the held bottle
+    kept still while the thumb works the lid, and the runs as a script."""
+    assert main(["run", "open_bottle", "--headless", "--json", "-", "--classifier", "oracle"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert set(result) >= RUN_KEYS and result["s_max"] == 3
+    assert result["success"] == 3 and result["metrics"]["lid_slips"] == 0
+    assert result["metrics"]["max_bottle_motion_during_contact_mm"] < 1.0
+    assert result["mode_ticks"].get("hold_left", 0) > 500
+    assert result["limit_violations"] == result["velocity_violations"] == 0
+    out = run_scenario_script("open_bottle", "--headless", "--classifier", "oracle")
+    assert out.returncode == 0 and "3 of 3" in out.stdout, out.stderr
+
+
+def test_open_bottle_rules_flick_and_slip() -> None:
+    """A thumb on the lid that turns past FLICK_ANGLE toggles it; if the held bottle
+    moves more than SLIP_TOL during the contact, nothing toggles."""
+    from qp_bimanual.scenarios import OpenBottle
+    from qp_bimanual.scenarios.open_bottle import BOTTLE_SIZE, FLICK_ANGLE, SLIP_TOL, THUMB_REACH
+
+    robot = load_robot("qpb-torso")
+    T0 = np.tile(np.eye(4), (2, 1, 1))
+    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
+    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+
+    def ticks(bottle_shift: float) -> OpenBottle:
+        sc = OpenBottle(T0, robot.description.R_world_tracking, 1.0, seed=0)
+        palm = sc.grasp_point.copy()
+        sc.write(_Tick(0.0, palm, palm - [0, 0.3, 0]))  # grasp
+        top = sc.bottle.centre + [0.0, 0.0, BOTTLE_SIZE[2] / 2]
+        thumb = top + THUMB_REACH
+        turn = np.eye(3)
+        c, s_ = np.cos(FLICK_ANGLE + 0.1), np.sin(FLICK_ANGLE + 0.1)
+        turn[[0, 0, 2, 2], [0, 2, 0, 2]] = (c, s_, -s_, c)
+        sc.write(_Tick(0.1, palm, thumb))  # thumb on the lid
+        shifted = palm + [bottle_shift, 0.0, 0.0]
+        tick = _Tick(0.2, shifted, thumb + [bottle_shift, 0.0, 0.0])
+        tick.T_world_ee[Side.RIGHT, :3, :3] = turn
+        sc.write(tick)  # the flick
+        return sc
+
+    assert ticks(0.0).lid_open
+    slipped = ticks(SLIP_TOL + 0.004)
+    assert not slipped.lid_open and slipped.slips == 1
+
+
 def test_unknown_scenario_is_a_clear_error() -> None:
-    with pytest.raises(ConfigError, match="unknown scenario 'juggling'; known: trash_bin"):
+    with pytest.raises(ConfigError, match="unknown scenario 'juggling'; known: open_bottle, trash"):
         scenario_class("juggling")
     assert pose(0, 0, 0).shape == (4, 4)

@@ -5,10 +5,11 @@ from __future__ import annotations
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
+from qp_bimanual.scenarios.open_bottle import OpenBottle
 from qp_bimanual.scenarios.trash_bin import TrashBin
 from qp_bimanual.session import RunSummary
 
-SCENARIOS: dict[str, type[Scenario]] = {cls.name: cls for cls in (TrashBin,)}
+SCENARIOS: dict[str, type[Scenario]] = {cls.name: cls for cls in (TrashBin, OpenBottle)}
 
 
 def scenario_class(name: str) -> type[Scenario]:
@@ -49,4 +50,12 @@ def report(scenario: Scenario, summary: RunSummary, seed: int) -> dict:
     }
 
 
-__all__ = ["SCENARIOS", "Scenario", "ScenarioOutcome", "TrashBin", "report", "scenario_class"]
+__all__ = [
+    "SCENARIOS",
+    "OpenBottle",
+    "Scenario",
+    "ScenarioOutcome",
+    "TrashBin",
+    "report",
+    "scenario_class",
+]
