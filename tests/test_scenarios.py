@@ -160,7 +160,48 @@ def test_open_bottle_rules_flick_and_slip() -> None:
     assert not slipped.lid_open and slipped.slips == 1
 
 
+def test_plates_pass_and_rack_assisted(capsys) -> None:
+    """Oracle labels, all assistance (seed 0): three plates gripped, passed while the
+    robot's hands are within PASS_DISTANCE, and racked; also runs as a script."""
+    from qp_bimanual.scenarios.plates import PASS_DISTANCE
+
+    assert main(["run", "plates", "--headless", "--json", "-", "--classifier", "oracle"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["success"] == result["s_max"] == 3
+    assert result["metrics"]["states"] == "racked,racked,racked"
+    assert result["metrics"]["closest_ee_distance_in_handover_mm"] <= 1e3 * PASS_DISTANCE
+    assert result["mode_ticks"].get("self_handover", 0) > 50
+    assert result["limit_violations"] == result["velocity_violations"] == 0
+    out = run_scenario_script("plates", "--headless", "--classifier", "oracle")
+    assert out.returncode == 0 and "3 of 3" in out.stdout, out.stderr
+
+
+def test_plates_rule_a_handover_too_far_apart_drops_the_plate() -> None:
+    """If the robot's hands stay further apart than PASS_DISTANCE through the handover,
+    the right hand opens at its end and the plate falls."""
+    from qp_bimanual.scenarios import Plates
+    from qp_bimanual.scenarios.plates import PASS_DISTANCE, PLATE_SIZE
+
+    robot = load_robot("qpb-torso")
+    T0 = np.tile(np.eye(4), (2, 1, 1))
+    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
+    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    sc = Plates(T0, robot.description.R_world_tracking, 1.0, seed=0)
+    t_grip = next(t for t, event, k in sc.events if event == "grip" and k == 0)
+    rim = sc.plates[0].centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
+    sc.write(_Tick(t_grip, rim + [0, 0.5, 0], rim))  # the right hand grips plate 0
+    assert sc.state[0] == "held"
+    lo, hi = sc._window[0]
+    far = PASS_DISTANCE + 0.05
+    sc.write(_Tick(0.5 * (lo + hi), rim + [0, far, 0], rim))  # together, but too far apart
+    assert sc.holder[0] == Side.RIGHT
+    sc.write(_Tick(hi + 1e-3, rim + [0, far, 0], rim))  # the handover ends
+    assert sc.state[0] == "dropped" and sc.outcome().successes == 0
+
+
 def test_unknown_scenario_is_a_clear_error() -> None:
-    with pytest.raises(ConfigError, match="unknown scenario 'juggling'; known: open_bottle, trash"):
+    with pytest.raises(
+        ConfigError, match="unknown scenario 'juggling'; known: open_bottle, plates"
+    ):
         scenario_class("juggling")
     assert pose(0, 0, 0).shape == (4, 4)
