@@ -396,7 +396,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
     run = sub.add_parser("run", help="run a task scenario (simulated operator) and score it")
-    run.add_argument("name", help="scenario: trash_bin, open_bottle, plates")
+    run.add_argument("name", help="scenario: trash_bin, open_bottle, plates, cups")
     _add_robot_options(run)
     _add_output_options(run)
     run.add_argument("--seed", type=int, default=0, help="simulated operator and motion seed")

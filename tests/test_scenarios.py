@@ -199,9 +199,32 @@ def test_plates_rule_a_handover_too_far_apart_drops_the_plate() -> None:
     assert sc.state[0] == "dropped" and sc.outcome().successes == 0
 
 
+def test_cups_stack_assisted_and_a_sweep_knocks_a_cup(capsys) -> None:
+    """Oracle labels, all assistance (seed 0): five cups stacked, none knocked over; an
+    end effector swept low through a standing cup knocks it over."""
+    from qp_bimanual.scenarios import Cups
+    from qp_bimanual.scenarios.cups import TABLE_TOP
+
+    assert main(["run", "cups", "--headless", "--json", "-", "--classifier", "oracle"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["success"] == result["s_max"] == 5
+    assert result["metrics"]["knocked_over"] == 0
+    assert {"seek_left", "seek_right"} <= set(result["mode_ticks"])
+    assert result["limit_violations"] == result["velocity_violations"] == 0
+    robot = load_robot("qpb-torso")
+    T0 = np.tile(np.eye(4), (2, 1, 1))
+    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
+    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    sc = Cups(T0, robot.description.R_world_tracking, 1.0, seed=0)
+    cup = (Side.RIGHT, 2)  # not the right hand's next cup
+    low = sc.cups[cup].centre.copy()
+    assert low[2] < TABLE_TOP + 0.08
+    sc.write(_Tick(0.5, T0[Side.LEFT, :3, 3], low))
+    assert sc.state[cup] == "fallen" and sc.outcome().metrics["knocked_over"] == 1
+
+
 def test_unknown_scenario_is_a_clear_error() -> None:
-    with pytest.raises(
-        ConfigError, match="unknown scenario 'juggling'; known: open_bottle, plates"
-    ):
+    known = "cups, open_bottle, plates, trash_bin"
+    with pytest.raises(ConfigError, match=f"unknown scenario 'juggling'; known: {known}"):
         scenario_class("juggling")
     assert pose(0, 0, 0).shape == (4, 4)

@@ -5,12 +5,15 @@ from __future__ import annotations
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
+from qp_bimanual.scenarios.cups import Cups
 from qp_bimanual.scenarios.open_bottle import OpenBottle
 from qp_bimanual.scenarios.plates import Plates
 from qp_bimanual.scenarios.trash_bin import TrashBin
 from qp_bimanual.session import RunSummary
 
-SCENARIOS: dict[str, type[Scenario]] = {cls.name: cls for cls in (TrashBin, OpenBottle, Plates)}
+SCENARIOS: dict[str, type[Scenario]] = {
+    cls.name: cls for cls in (TrashBin, OpenBottle, Plates, Cups)
+}
 
 
 def scenario_class(name: str) -> type[Scenario]:
@@ -53,6 +56,7 @@ def report(scenario: Scenario, summary: RunSummary, seed: int) -> dict:
 
 __all__ = [
     "SCENARIOS",
+    "Cups",
     "OpenBottle",
     "Plates",
     "Scenario",
