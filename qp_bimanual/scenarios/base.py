@@ -21,7 +21,7 @@ import numpy as np
 
 from qp_bimanual.command import Command
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.hands import Side
 from qp_bimanual.input import GeneratorConfig, OperatorStyle, ReplaySource, TaskOperator
 from qp_bimanual.scenarios.world import Box
 
@@ -83,7 +83,6 @@ class Scenario(ABC):
         self.operator = TaskOperator(style, seed, config, aim_error=AIM_ERROR)
         self.H0 = self.operator.start_position
         self.objects: list[Box] = []
-        self.t = 0.0
         self.script()
         if self.operator.duration > self.t_max:
             raise ConfigError(
@@ -126,4 +125,4 @@ class Scenario(ABC):
         """The measures of the run so far."""
 
 
-__all__ = ["AIM_ERROR", "SIDES", "Scenario", "ScenarioOutcome"]
+__all__ = ["AIM_ERROR", "OPERATOR_REACH", "Scenario", "ScenarioOutcome"]

@@ -77,6 +77,7 @@ class Plates(Scenario):
         self.closest = [math.inf] * PLATES  # robot end-effector distance in the handover
         self._offset = [np.eye(4)] * PLATES
         self._window: list[tuple[float, float]] = [(math.inf, math.inf)] * PLATES
+        self.rack_slots: list[np.ndarray] = []
 
         op = self.operator
         rest = op.start_position.copy()
@@ -104,7 +105,7 @@ class Plates(Scenario):
                 {Side.LEFT: slot, Side.RIGHT: meet + [0.0, -0.15, -0.02]}, kind="place", pause=0.3
             )
             self.events.append((op.duration - 0.1, "release", k))
-            self.rack_slots = getattr(self, "rack_slots", []) + [slot]
+            self.rack_slots.append(slot)
             op.move({Side.LEFT: rest[Side.LEFT] + [0.0, 0.05, 0.0]}, kind="rest", pause=0.1)
         op.move({Side.RIGHT: rest[Side.RIGHT], Side.LEFT: rest[Side.LEFT]}, kind="rest")
         op.hold(0.5)

@@ -80,16 +80,13 @@ class TrashBin(Scenario):
         turn = np.array([0.0, 0.0, LEFT_BIN[2]])
         op.carry([(lift, np.zeros(3)), (target - centre, turn), (-lift, np.zeros(3))])
         hands = op.position
-        opened = {s: hands[s] + out[s] * RELEASE_GAP * self._target_y() for s in SIDES}
+        y_target = self.target[:3, 1]  # the bin's width axis where it is put down
+        opened = {s: hands[s] + out[s] * RELEASE_GAP * y_target for s in SIDES}
         op.move(opened, kind="release")
         op.move({s: op.start_position[s] for s in SIDES}, kind="rest")
         op.hold(0.5)
 
-    def _target_y(self) -> np.ndarray:
-        return self.target[:3, 1]
-
     def write(self, command: Command) -> None:
-        self.t = command.t
         T_ee = command.T_world_ee
         if self.state == "on_table":
             half_width = 0.5 * BIN_SIZE[1] * self.bin.T_world_box[:3, 1]
