@@ -227,4 +227,12 @@ def test_unknown_scenario_is_a_clear_error() -> None:
     known = "cups, open_bottle, plates, trash_bin"
     with pytest.raises(ConfigError, match=f"unknown scenario 'juggling'; known: {known}"):
         scenario_class("juggling")
+
+
+def test_a_task_outside_the_operators_reach_is_a_clear_error(capsys) -> None:
+    """On TALOS the plates layout maps a target outside the operator's reach: the run
+    stops before it starts, naming the scenario and the step."""
+    assert main(["run", "plates", "--robot", "talos", "--headless"]) == 2
+    err = capsys.readouterr().err
+    assert "scenario plates" in err and "task step" in err and "reach" in err
     assert pose(0, 0, 0).shape == (4, 4)

@@ -83,7 +83,13 @@ class Scenario(ABC):
         self.operator = TaskOperator(style, seed, config, aim_error=AIM_ERROR)
         self.H0 = self.operator.start_position
         self.objects: list[Box] = []
-        self.script()
+        try:
+            self.script()
+        except ConfigError as exc:
+            raise ConfigError(
+                f"scenario {self.name}: {exc} (the task is laid out for the default robot's "
+                "workspace; this robot's mapping puts a target outside the operator's reach)"
+            ) from None
         if self.operator.duration > self.t_max:
             raise ConfigError(
                 f"scenario {self.name}: the operator's script lasts "
@@ -106,11 +112,6 @@ class Scenario(ABC):
     def source(self) -> ReplaySource:
         """The operator's motion as a hand source."""
         return ReplaySource(self.trajectory, max_sample_age=math.inf)
-
-    @property
-    def duration(self) -> float:
-        """Length of the operator's script [s]."""
-        return float(self.trajectory.t[-1])
 
     @abstractmethod
     def script(self) -> None:

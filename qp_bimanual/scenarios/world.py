@@ -23,11 +23,8 @@ class Box:
 
     @property
     def centre(self) -> np.ndarray:
+        """The box centre [m] (a view into the pose)."""
         return self.T_world_box[:3, 3]
-
-    def top(self) -> float:
-        """Height of the top face [m] (the box upright)."""
-        return float(self.T_world_box[2, 3] + 0.5 * self.size[2])
 
 
 def pose(x: float, y: float, z: float, yaw: float = 0.0) -> np.ndarray:
