@@ -11,7 +11,7 @@ import threading
 from collections.abc import Sequence
 from pathlib import Path
 
-from qp_bimanual.errors import QPBimanualError
+from qp_bimanual.errors import ConfigError, QPBimanualError
 
 
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
@@ -77,6 +77,17 @@ def _add_switch_margin(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--mirror-coupling",
+        type=float,
+        default=0.0,
+        metavar="K",
+        help="the simulated operator's holding hand makes this fraction of the working "
+        "hand's motion too, mirrored (sympathetic movement; default 0: a still hand)",
+    )
+
+
 def _add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headless", action="store_true", help="no viewer; run faster than real time")
     p.add_argument("--record", metavar="HTML", help="write a self-contained HTML replay of the run")
@@ -122,9 +133,29 @@ def _run(
     meta: dict,
     scenario_name: str | None = None,
 ) -> int:
-    """Run ``source`` (or the scenario ``scenario_name``) through a controller built
-    from ``args``, with the viewer / recorder the options ask for; print or write the
+    """Run ``source`` (or the scenario ``scenario_name``) and print or write the
     summary."""
+    summary, result = execute_run(args, source, realtime=realtime, meta=meta,
+                                  scenario_name=scenario_name)  # fmt: skip
+    if result is not None:
+        text, human = json.dumps(result, indent=2), _human_report(result, summary)
+    else:
+        text, human = summary.to_json(), summary.human()
+    _emit(args.json, text, human)
+    return 0
+
+
+def execute_run(
+    args: argparse.Namespace,
+    source=None,
+    *,
+    realtime: bool = False,
+    meta: dict | None = None,
+    scenario_name: str | None = None,
+):
+    """Run ``source`` (or the scenario ``scenario_name``) through a controller built
+    from ``args``, with the viewer / recorder the options ask for. Returns the run
+    summary and, for a scenario, its report (the ``run`` command's JSON)."""
     import dataclasses
 
     from qp_bimanual.conditions import assist_text
@@ -142,6 +173,8 @@ def _run(
             controller.robot.description.R_world_tracking,
             controller.retargeter.scale,
             args.seed,
+            arms=controller.config.arm_sides,
+            mirror_coupling=args.mirror_coupling,
         )
         source = scenario.source()
         sinks.append(scenario)  # before the viewer: it moves the objects the viewer draws
@@ -159,7 +192,7 @@ def _run(
         recorder = RunRecorder(
             args.log,
             controller.robot.joint_names,
-            {"robot": controller.robot.name, "dt": controller.config.dt, **meta},
+            {"robot": controller.robot.name, "dt": controller.config.dt, **(meta or {})},
         ).open()
         sinks.append(recorder)
     try:
@@ -185,20 +218,22 @@ def _run(
         html = viewer.close()
         if html is not None:
             print(f"HTML replay written to {html}", file=sys.stderr)
-    if scenario is not None:
-        from qp_bimanual.scenarios import report
+    if scenario is None:
+        return summary, None
+    from qp_bimanual.scenarios import report
 
-        result = report(scenario, summary, args.seed)
-        text, human = json.dumps(result, indent=2), _human_report(result, summary)
-    else:
-        text, human = summary.to_json(), summary.human()
-    if args.json == "-":
+    return summary, report(scenario, summary, args.seed)
+
+
+def _emit(json_option: str | None, text: str, human: str) -> None:
+    """``--json -``: the JSON ``text`` on stdout; ``--json PATH``: written there, and
+    the ``human`` text on stdout; no ``--json``: the human text only."""
+    if json_option == "-":
         print(text)
-    else:
-        if args.json:
-            Path(args.json).write_text(text + "\n")
-        print(human)
-    return 0
+        return
+    if json_option:
+        Path(json_option).write_text(text + "\n")
+    print(human)
 
 
 def _human_report(result: dict, summary) -> str:
@@ -220,6 +255,25 @@ def cmd_run(args: argparse.Namespace) -> int:
     args.duration = None
     meta = {"scenario": args.name, "seed": args.seed}
     return _run(args, realtime=not args.headless, meta=meta, scenario_name=args.name)
+
+
+def cmd_study(args: argparse.Namespace) -> int:
+    from qp_bimanual.scenarios import scenario_class
+    from qp_bimanual.scenarios.study import markdown, run_study
+
+    scenario_class(args.name)  # a clear error before any worker starts
+    if args.seeds < 1 or args.jobs < 1:
+        raise ConfigError("--seeds and --jobs must be at least 1")
+    extra = ["--robot", args.robot, "--switch-margin", str(args.switch_margin),
+             "--mirror-coupling", str(args.mirror_coupling)]  # fmt: skip
+    if args.model:
+        extra += ["--model", args.model]
+    if args.scale is not None:
+        extra += ["--scale", str(args.scale)]
+    seeds = list(range(args.first_seed, args.first_seed + args.seeds))
+    study = run_study(args.name, seeds, tuple(args.classifier), args.jobs, tuple(extra))
+    _emit(args.json, json.dumps(study, indent=2), markdown(study))
+    return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -244,12 +298,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from qp_bimanual.bench import format_table, run_benchmarks
 
     results = run_benchmarks(ticks=args.ticks, robots=args.robots, seed=args.seed)
-    if args.json == "-":
-        print(json.dumps(results, indent=2))
-        return 0
-    if args.json:
-        Path(args.json).write_text(json.dumps(results, indent=2) + "\n")
-    print(format_table(results))
+    _emit(args.json, json.dumps(results, indent=2), format_table(results))
     return 0
 
 
@@ -257,13 +306,7 @@ def cmd_modes(args: argparse.Namespace) -> int:
     from qp_bimanual.modes import MODE_NAMES, format_table, run_modes, targets_met
 
     results = run_modes(args.robot, seed=args.seed, modes=args.modes or list(MODE_NAMES))
-    text = json.dumps(results, indent=2)
-    if args.json == "-":
-        print(text)
-    else:
-        if args.json:
-            Path(args.json).write_text(text + "\n")
-        print(format_table(results))
+    _emit(args.json, json.dumps(results, indent=2), format_table(results))
     return 0 if targets_met(results) else 1
 
 
@@ -396,11 +439,35 @@ def build_parser() -> argparse.ArgumentParser:
     demo.set_defaults(func=cmd_demo)
 
     run = sub.add_parser("run", help="run a task scenario (simulated operator) and score it")
-    run.add_argument("name", help="scenario: trash_bin, open_bottle, plates, cups")
+    run.add_argument("name", help="scenario: trash_bin, open_bottle, plates, cups, breakfast")
     _add_robot_options(run)
     _add_output_options(run)
     run.add_argument("--seed", type=int, default=0, help="simulated operator and motion seed")
+    _add_mirror_coupling(run)
     run.set_defaults(func=cmd_run)
+
+    study = sub.add_parser(
+        "study", help="a scenario's study table: every condition x classifier x seed"
+    )
+    study.add_argument(
+        "name", help="scenario (Study 2 task: 4 variations; breakfast: 3 conditions)"
+    )
+    study.add_argument("--seeds", type=int, default=10, help="simulated operators (default 10)")
+    study.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    study.add_argument(
+        "--classifier", nargs="+", choices=("lstm", "oracle"), default=["lstm", "oracle"],
+        help="classifiers to compare (default both)",
+    )  # fmt: skip
+    study.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    study.add_argument("--robot", default="qpb-torso", help="robot (default qpb-torso)")
+    study.add_argument("--model", default=None, help="action classifier model (.npz)")
+    study.add_argument("--scale", type=float, default=None, help="motion scale (default: robot's)")
+    _add_switch_margin(study)
+    _add_mirror_coupling(study)
+    study.add_argument(
+        "--json", metavar="PATH", help="write every run's measures as JSON ('-' = stdout)"
+    )
+    study.set_defaults(func=cmd_study)
 
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
     replay.add_argument("file", type=Path, help="hand-trajectory file (SPEC section 9 format)")

@@ -11,7 +11,7 @@ import pytest
 
 from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.geometry import matrix_to_quat
-from qp_bimanual.hands import SIDES, HandFrame
+from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.robot import DEFAULT_ROBOT, LoadedRobot, load_robot
 
 
@@ -42,3 +42,22 @@ def run_scenario_script(name: str, *args: str) -> subprocess.CompletedProcess:
     return subprocess.run(
         [sys.executable, str(script), *args], capture_output=True, text=True, timeout=300
     )
+
+
+class EETick:
+    """The part of a Command a scenario's rules read: time and end-effector poses, both
+    turned by ``R`` (3, 3), or each by its own (2, 3, 3) (default: identity)."""
+
+    def __init__(self, t: float, left, right, R: np.ndarray | None = None) -> None:
+        self.t = t
+        self.T_world_ee = np.tile(np.eye(4), (2, 1, 1))
+        self.T_world_ee[Side.LEFT, :3, 3] = left
+        self.T_world_ee[Side.RIGHT, :3, 3] = right
+        if R is not None:
+            self.T_world_ee[:, :3, :3] = R
+
+
+def ready_ee() -> np.ndarray:
+    """(2, 4, 4) end-effector poses near the default robot's ready pose (identity
+    rotations): the start a scenario's rule tests build their scenario from."""
+    return EETick(0.0, (0.40, 0.135, 1.075), (0.40, -0.135, 1.075)).T_world_ee

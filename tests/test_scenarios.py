@@ -16,7 +16,7 @@ from qp_bimanual.robot import load_robot
 from qp_bimanual.scenarios import TrashBin, scenario_class
 from qp_bimanual.scenarios.trash_bin import BIN_SIZE, SLIP_TOL, TABLE_TOP
 from qp_bimanual.scenarios.world import pose
-from tests.conftest import run_scenario_script
+from tests.conftest import EETick, ready_ee, run_scenario_script
 
 RUN_KEYS = {
     "scenario", "condition", "assist", "classifier", "seed", "success", "s_max", "time_s",
@@ -65,23 +65,7 @@ def test_runs_as_a_script_from_a_checkout() -> None:
 
 def _scenario() -> TrashBin:
     robot = load_robot("qpb-torso")
-    T = np.tile(np.eye(4), (2, 1, 1))
-    T[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
-    T[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
-    return TrashBin(T, robot.description.R_world_tracking, 1.0, seed=0)
-
-
-class _Tick:
-    """The part of a Command the rules read: time and end-effector poses (both turned
-    by ``R``, as when the hands carry the bin round)."""
-
-    def __init__(self, t: float, left, right, R: np.ndarray | None = None) -> None:
-        self.t = t
-        self.T_world_ee = np.tile(np.eye(4), (2, 1, 1))
-        self.T_world_ee[Side.LEFT, :3, 3] = left
-        self.T_world_ee[Side.RIGHT, :3, 3] = right
-        if R is not None:
-            self.T_world_ee[:, :3, :3] = R
+    return TrashBin(ready_ee(), robot.description.R_world_tracking, 1.0, seed=0)
 
 
 def test_rules_grip_carry_slip_and_place() -> None:
@@ -90,25 +74,25 @@ def test_rules_grip_carry_slip_and_place() -> None:
     sc = _scenario()
     c = sc.bin.centre.copy()
     half = np.array([0.0, BIN_SIZE[1] / 2, 0.0])
-    sc.write(_Tick(0.0, c + half + [0, 0.2, 0], c - half - [0, 0.2, 0]))  # far: no grip
+    sc.write(EETick(0.0, c + half + [0, 0.2, 0], c - half - [0, 0.2, 0]))  # far: no grip
     assert sc.state == "on_table"
-    sc.write(_Tick(0.1, c + half, c - half))
+    sc.write(EETick(0.1, c + half, c - half))
     assert sc.state == "carried"
     lift = np.array([0.0, 0.0, 0.05])
-    sc.write(_Tick(0.2, c + half + lift - [0, 0.005, 0], c - half + lift))  # squeeze 5 mm
+    sc.write(EETick(0.2, c + half + lift - [0, 0.005, 0], c - half + lift))  # squeeze 5 mm
     assert sc.state == "carried" and sc.bin.centre[2] == pytest.approx(c[2] + 0.05, abs=3e-3)
     opened = np.array([0.0, SLIP_TOL + 0.005, 0.0])
-    sc.write(_Tick(0.3, c + half + lift + opened, c - half + lift))  # let go mid-air
+    sc.write(EETick(0.3, c + half + lift + opened, c - half + lift))  # let go mid-air
     assert sc.state == "dropped" and sc.outcome().successes == 0
     placed = _scenario()
     target = placed.target[:3, 3]
     y = placed.target[:3, 1] * BIN_SIZE[1] / 2
     c = placed.bin.centre.copy()
-    placed.write(_Tick(0.1, c + half, c - half))
+    placed.write(EETick(0.1, c + half, c - half))
     R = placed.target[:3, :3]  # the hands turn with the bin
-    placed.write(_Tick(0.2, target + y, target - y, R))  # carried onto the target
+    placed.write(EETick(0.2, target + y, target - y, R))  # carried onto the target
     assert abs(placed.bin.centre[2] - (TABLE_TOP + BIN_SIZE[2] / 2)) < 1e-6
-    placed.write(_Tick(0.3, target + 1.2 * y, target - 1.2 * y, R))  # the palms open
+    placed.write(EETick(0.3, target + 1.2 * y, target - 1.2 * y, R))  # the palms open
     outcome = placed.outcome()
     assert placed.state == "placed" and outcome.successes == 1 and outcome.time_s == 0.3
     assert outcome.score == pytest.approx(1.0 + (120.0 - 0.3) / 120.0)
@@ -135,22 +119,20 @@ def test_open_bottle_rules_flick_and_slip() -> None:
     from qp_bimanual.scenarios.open_bottle import BOTTLE_SIZE, FLICK_ANGLE, SLIP_TOL, THUMB_REACH
 
     robot = load_robot("qpb-torso")
-    T0 = np.tile(np.eye(4), (2, 1, 1))
-    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
-    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    T0 = ready_ee()
 
     def ticks(bottle_shift: float) -> OpenBottle:
         sc = OpenBottle(T0, robot.description.R_world_tracking, 1.0, seed=0)
         palm = sc.grasp_point.copy()
-        sc.write(_Tick(0.0, palm, palm - [0, 0.3, 0]))  # grasp
+        sc.write(EETick(0.0, palm, palm - [0, 0.3, 0]))  # grasp
         top = sc.bottle.centre + [0.0, 0.0, BOTTLE_SIZE[2] / 2]
         thumb = top + THUMB_REACH
         turn = np.eye(3)
         c, s_ = np.cos(FLICK_ANGLE + 0.1), np.sin(FLICK_ANGLE + 0.1)
         turn[[0, 0, 2, 2], [0, 2, 0, 2]] = (c, s_, -s_, c)
-        sc.write(_Tick(0.1, palm, thumb))  # thumb on the lid
+        sc.write(EETick(0.1, palm, thumb))  # thumb on the lid
         shifted = palm + [bottle_shift, 0.0, 0.0]
-        tick = _Tick(0.2, shifted, thumb + [bottle_shift, 0.0, 0.0])
+        tick = EETick(0.2, shifted, thumb + [bottle_shift, 0.0, 0.0])
         tick.T_world_ee[Side.RIGHT, :3, :3] = turn
         sc.write(tick)  # the flick
         return sc
@@ -183,19 +165,17 @@ def test_plates_rule_a_handover_too_far_apart_drops_the_plate() -> None:
     from qp_bimanual.scenarios.plates import PASS_DISTANCE, PLATE_SIZE
 
     robot = load_robot("qpb-torso")
-    T0 = np.tile(np.eye(4), (2, 1, 1))
-    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
-    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    T0 = ready_ee()
     sc = Plates(T0, robot.description.R_world_tracking, 1.0, seed=0)
     t_grip = next(t for t, event, k in sc.events if event == "grip" and k == 0)
     rim = sc.plates[0].centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
-    sc.write(_Tick(t_grip, rim + [0, 0.5, 0], rim))  # the right hand grips plate 0
+    sc.write(EETick(t_grip, rim + [0, 0.5, 0], rim))  # the right hand grips plate 0
     assert sc.state[0] == "held"
     lo, hi = sc._window[0]
     far = PASS_DISTANCE + 0.05
-    sc.write(_Tick(0.5 * (lo + hi), rim + [0, far, 0], rim))  # together, but too far apart
+    sc.write(EETick(0.5 * (lo + hi), rim + [0, far, 0], rim))  # together, but too far apart
     assert sc.holder[0] == Side.RIGHT
-    sc.write(_Tick(hi + 1e-3, rim + [0, far, 0], rim))  # the handover ends
+    sc.write(EETick(hi + 1e-3, rim + [0, far, 0], rim))  # the handover ends
     assert sc.state[0] == "dropped" and sc.outcome().successes == 0
 
 
@@ -212,19 +192,17 @@ def test_cups_stack_assisted_and_a_sweep_knocks_a_cup(capsys) -> None:
     assert {"seek_left", "seek_right"} <= set(result["mode_ticks"])
     assert result["limit_violations"] == result["velocity_violations"] == 0
     robot = load_robot("qpb-torso")
-    T0 = np.tile(np.eye(4), (2, 1, 1))
-    T0[Side.LEFT, :3, 3] = (0.40, 0.135, 1.075)
-    T0[Side.RIGHT, :3, 3] = (0.40, -0.135, 1.075)
+    T0 = ready_ee()
     sc = Cups(T0, robot.description.R_world_tracking, 1.0, seed=0)
     cup = (Side.RIGHT, 2)  # not the right hand's next cup
     low = sc.cups[cup].centre.copy()
     assert low[2] < TABLE_TOP + 0.08
-    sc.write(_Tick(0.5, T0[Side.LEFT, :3, 3], low))
+    sc.write(EETick(0.5, T0[Side.LEFT, :3, 3], low))
     assert sc.state[cup] == "fallen" and sc.outcome().metrics["knocked_over"] == 1
 
 
 def test_unknown_scenario_is_a_clear_error() -> None:
-    known = "cups, open_bottle, plates, trash_bin"
+    known = "breakfast, cups, open_bottle, plates, trash_bin"
     with pytest.raises(ConfigError, match=f"unknown scenario 'juggling'; known: {known}"):
         scenario_class("juggling")
 

@@ -408,3 +408,41 @@ def test_generate_arguments_are_validated() -> None:
         SimulatedOperator(op.style, -1)
     with pytest.raises(ConfigError, match="rest_forward"):
         GeneratorConfig(rest_forward=(0.05, 0.3))
+
+
+def _holding_script(k: float):
+    from qp_bimanual.input import GeneratorConfig, OperatorStyle, TaskOperator
+
+    config = GeneratorConfig(workspace_min=(0.05, -0.85, 0.6), workspace_max=(0.9, 0.85, 1.7))
+    style = OperatorStyle.sample(np.random.default_rng(3), config)
+    op = TaskOperator(style, seed=3, config=config, mirror_coupling=k)
+    op.hold(0.5)
+    work = op.position[Side.RIGHT]
+    op.move({Side.RIGHT: work + [0.10, 0.0, 0.08]}, label="left_hand_fixed", kind="work")
+    op.move({Side.RIGHT: work + [0.10, 0.0, 0.0]}, kind="away")
+    op.hold(1.0)
+    return op.plan(), op.generate(100.0)
+
+
+def test_mirror_coupling_moves_the_holding_hand_with_the_working_one() -> None:
+    """With k > 0 the held hand moves by k·M·(working hand's displacement) during the
+    hold (M mirrors y), on top of the same tremor as with k = 0, and fades back
+    without a jump after it; k = 0 leaves the trajectory as it was."""
+    plan, still = _holding_script(0.0)
+    _, coupled = _holding_script(0.2)
+    hold = next(seg for seg in plan if seg.label == "left_hand_fixed")
+    i0 = int(np.searchsorted(still.t, hold.start))
+    i1 = int(np.searchsorted(still.t, hold.end)) - 1
+    np.testing.assert_array_equal(still.position[:, Side.RIGHT], coupled.position[:, Side.RIGHT])
+    work = still.position[i1, Side.RIGHT] - still.position[i0, Side.RIGHT]
+    extra = coupled.position[i1, Side.LEFT] - still.position[i1, Side.LEFT]
+    np.testing.assert_allclose(extra, 0.2 * np.array([1.0, -1.0, 1.0]) * work, atol=1e-12)
+    assert np.linalg.norm(extra) > 0.02  # 20 % of a ~13 cm move
+    jumps = np.linalg.norm(np.diff(coupled.position[:, Side.LEFT], axis=0), axis=1)
+    assert jumps.max() < 0.005  # [m] per 10 ms sample: the offset fades, never snaps
+    np.testing.assert_array_equal(coupled.position[-1], still.position[-1])  # faded out
+    from qp_bimanual.input import GeneratorConfig, OperatorStyle, TaskOperator
+
+    style = OperatorStyle.sample(np.random.default_rng(0), GeneratorConfig())
+    with pytest.raises(ConfigError, match="mirror_coupling must be in"):
+        TaskOperator(style, 0, mirror_coupling=1.5)

@@ -1631,6 +1631,13 @@ class TaskOperator:
     Aiming is imperfect: each move lands ``aim_error`` (RMS, m, per hand) off its target
     and a corrective submovement removes ``correction`` of that error before the hands
     stop, as people correct a reach with visual feedback.
+
+    ``mirror_coupling`` k models sympathetic (mirror) movement of a holding hand: during
+    a run of ``<held>_hand_fixed`` segments the held hand also moves by
+    k·M·(p_work(t) − p_work(t_start)), the working hand's displacement since the run
+    began mirrored about the sagittal plane (M = diag(1, −1, 1), tracking frame); after
+    the run the offset fades out linearly over MIRROR_FADE s. k = 0 (default) is a
+    perfectly still holding hand (tremor and drift only, like the training data).
     """
 
     def __init__(
@@ -1640,6 +1647,7 @@ class TaskOperator:
         config: GeneratorConfig | None = None,
         aim_error: float = 0.0,
         correction: float = 0.8,
+        mirror_coupling: float = 0.0,
     ) -> None:
         if not isinstance(style, OperatorStyle):
             raise ConfigError(f"style must be an OperatorStyle, got {type(style)!r}")
@@ -1650,7 +1658,10 @@ class TaskOperator:
             raise ConfigError(f"aim_error must be >= 0 m, got {aim_error!r}")
         if not 0.0 <= correction <= 1.0:
             raise ConfigError(f"correction must be in [0, 1], got {correction!r}")
+        if not (math.isfinite(mirror_coupling) and 0.0 <= mirror_coupling <= 1.0):
+            raise ConfigError(f"mirror_coupling must be in [0, 1], got {mirror_coupling!r}")
         self.aim_error, self.correction = aim_error, correction
+        self.mirror_coupling = mirror_coupling
         self._planner = _Planner(style, self.config, self._rng(0))
         self.start_position = self._planner.pos.copy()  # (2, 3) [m] at t = 0
 
@@ -1752,7 +1763,44 @@ class TaskOperator:
         if not self._planner.segments:
             raise ConfigError("the task script is empty: add moves before generating")
         t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
-        return _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
+        out = _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
+        if self.mirror_coupling > 0.0:
+            _add_mirror_movement(out, self.mirror_coupling)
+        return out
+
+
+MIRROR_FADE = 0.5  # [s] a holding hand's mirror offset fades out over this after the hold
+_MIRROR = np.array([1.0, -1.0, 1.0])  # the sagittal mirror, tracking frame
+
+
+def _add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
+    """Add :class:`TaskOperator`'s mirror movement to ``trajectory`` in place."""
+    labels, t, position = trajectory.labels, trajectory.t, trajectory.position
+    held_of = {_fixed_label(side): side for side in SIDES}
+    offset = np.zeros((t.shape[0], 3))
+    held_by = np.full(t.shape[0], -1)
+    i, n = 0, t.shape[0]
+    while i < n:
+        held = held_of.get(labels[i])
+        if held is None:
+            i += 1
+            continue
+        j = i
+        while j < n and labels[j] == labels[i]:
+            j += 1
+        work = position[i:j, held.other] - position[i, held.other]
+        offset[i:j] = k * _MIRROR * work
+        held_by[i:j] = held
+        # fade out after the run (until the next hold run begins)
+        end = j
+        while end < n and held_of.get(labels[end]) is None and t[end] - t[j - 1] < MIRROR_FADE:
+            offset[end] = offset[j - 1] * (1.0 - (t[end] - t[j - 1]) / MIRROR_FADE)
+            held_by[end] = held
+            end += 1
+        i = j
+    for side in SIDES:
+        mask = held_by == side
+        position[mask, side] += offset[mask]
 
 
 class SimulatedOperatorSource(ReplaySource):

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
+from qp_bimanual.scenarios.breakfast import Breakfast
 from qp_bimanual.scenarios.cups import Cups
 from qp_bimanual.scenarios.open_bottle import OpenBottle
 from qp_bimanual.scenarios.plates import Plates
@@ -12,7 +13,7 @@ from qp_bimanual.scenarios.trash_bin import TrashBin
 from qp_bimanual.session import RunSummary
 
 SCENARIOS: dict[str, type[Scenario]] = {
-    cls.name: cls for cls in (TrashBin, OpenBottle, Plates, Cups)
+    cls.name: cls for cls in (TrashBin, OpenBottle, Plates, Cups, Breakfast)
 }
 
 
@@ -56,6 +57,7 @@ def report(scenario: Scenario, summary: RunSummary, seed: int) -> dict:
 
 __all__ = [
     "SCENARIOS",
+    "Breakfast",
     "Cups",
     "OpenBottle",
     "Plates",

@@ -21,8 +21,9 @@ import numpy as np
 
 from qp_bimanual.command import Command
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.hands import Side
+from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input import GeneratorConfig, OperatorStyle, ReplaySource, TaskOperator
+from qp_bimanual.input.simulated_operator import SegmentInfo
 from qp_bimanual.scenarios.world import Box
 
 AIM_ERROR = 0.01  # [m] RMS miss of a reach before the visual correction (per hand)
@@ -51,7 +52,8 @@ class ScenarioOutcome:
 
 
 class Scenario(ABC):
-    """A task. Subclasses set the class constants, build ``objects`` and the operator
+    """A task. Subclasses set the class constants (``target_mode``: the assistance
+    family a Study 2 task targets), build ``objects`` and the operator
     script in :meth:`script`, apply their rules in :meth:`write` and report in
     :meth:`outcome`.
 
@@ -60,11 +62,19 @@ class Scenario(ABC):
         R_world_tracking: (3, 3) tracking → robot world rotation of the mapping.
         motion_scale: s of the mapping.
         seed: draws the operator (style and motion); same seed, same run.
+        arms: the arms the operator controls (``(Side.RIGHT,)`` in the single-arm
+            condition). A task with a one-handed strategy uses it when the left arm is
+            not controlled; the others ignore it.
+        mirror_coupling: the operator's holding hand makes this fraction of the working
+            hand's motion too, mirrored (:class:`~qp_bimanual.input.TaskOperator`;
+            default 0: a still holding hand).
     """
 
     name: ClassVar[str]
     s_max: ClassVar[int]
     t_max: ClassVar[float]  # [s]
+    # the assistance family a Study 2 task targets (None: a Study 1 task)
+    target_mode: ClassVar[str | None] = None
 
     def __init__(
         self,
@@ -73,14 +83,19 @@ class Scenario(ABC):
         motion_scale: float,
         seed: int,
         rate_hz: float = 100.0,
+        arms: tuple[Side, ...] = SIDES,
+        mirror_coupling: float = 0.0,
     ) -> None:
         self.seed = seed
+        self.arms = tuple(arms)
         self.T_world_ee0 = np.array(T_world_ee0, dtype=float)
         self.R = np.asarray(R_world_tracking, dtype=float)
         self.scale = float(motion_scale)
         config = GeneratorConfig(workspace_min=OPERATOR_REACH[0], workspace_max=OPERATOR_REACH[1])
         style = OperatorStyle.sample(np.random.default_rng([seed, 77]), config)
-        self.operator = TaskOperator(style, seed, config, aim_error=AIM_ERROR)
+        self.operator = TaskOperator(
+            style, seed, config, aim_error=AIM_ERROR, mirror_coupling=mirror_coupling
+        )
         self.H0 = self.operator.start_position
         self.objects: list[Box] = []
         try:
@@ -108,6 +123,18 @@ class Scenario(ABC):
         """Operator move whose mapped goals land on ``targets_world``."""
         targets = {side: self.to_operator(p, side) for side, p in targets_world.items()}
         self.operator.move(targets, **move)
+
+    def hands_meet(self, p_world: np.ndarray, contact: float, **move) -> SegmentInfo:
+        """Operator move bringing the hands together, ``contact`` [m] apart along the
+        tracking y, about the midpoint of where each hand would be for its goal to be
+        at ``p_world``. The operator feels their own hands meet, so this is planned in
+        the tracking frame: where the robot's hands end up depends on the operator-vs-
+        robot size mismatch of the relative mapping."""
+        centre = 0.5 * (
+            self.to_operator(p_world, Side.RIGHT) + self.to_operator(p_world, Side.LEFT)
+        )
+        half = np.array([0.0, 0.5 * contact, 0.0])
+        return self.operator.move({Side.RIGHT: centre - half, Side.LEFT: centre + half}, **move)
 
     def source(self) -> ReplaySource:
         """The operator's motion as a hand source."""

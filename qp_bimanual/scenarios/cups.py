@@ -52,6 +52,7 @@ OUTWARD = {Side.LEFT: 1.0, Side.RIGHT: -1.0}
 
 class Cups(Scenario):
     name = "cups"
+    target_mode = "seeking"
     s_max = 5
     t_max = 120.0  # [s]
 

@@ -55,6 +55,7 @@ def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
 
 class OpenBottle(Scenario):
     name = "open_bottle"
+    target_mode = "hold_still"
     s_max = CYCLES
     t_max = 120.0  # [s]
 

@@ -52,6 +52,7 @@ RACK_TOL = 0.04  # [m]
 
 class Plates(Scenario):
     name = "plates"
+    target_mode = "self_handover"
     s_max = PLATES
     t_max = 120.0  # [s]
 
@@ -90,16 +91,9 @@ class Plates(Scenario):
             )
             self.events.append((op.duration - 0.1, "grip", k))
             self.hands_to({Side.RIGHT: meet + [0.0, -0.12, 0.0]}, kind="bring_back")
-            # The operator feels their own hands meet: the handover is planned in the
-            # tracking frame, about the midpoint of where the two hands would be for the
-            # meeting point. Where the robot's hands end up depends on the operator-vs-
-            # robot size mismatch of the relative mapping.
-            centre = 0.5 * (self.to_operator(meet, Side.RIGHT) + self.to_operator(meet, Side.LEFT))
-            half = np.array([0.0, CONTACT_DISTANCE / 2, 0.0])
-            start = op.duration
-            op.move({Side.RIGHT: centre - half, Side.LEFT: centre + half}, label="self_handover",
-                    kind="handover", speed="reach", pause=0.4)  # fmt: skip
-            self._window[k] = (start, op.duration)
+            seg = self.hands_meet(meet, CONTACT_DISTANCE, label="self_handover",
+                                  kind="handover", speed="reach", pause=0.4)  # fmt: skip
+            self._window[k] = (seg.start, op.duration)
             slot = np.array(RACK) + [RACK_PITCH * k, 0.0, 0.0]
             self.hands_to(
                 {Side.LEFT: slot, Side.RIGHT: meet + [0.0, -0.15, -0.02]}, kind="place", pause=0.3

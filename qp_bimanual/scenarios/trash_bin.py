@@ -29,7 +29,7 @@ import numpy as np
 from qp_bimanual.command import Command
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, grip_frame, pose, relative_position
+from qp_bimanual.scenarios.world import Box, PalmGrip, pose
 
 BIN_SIZE = (0.24, 0.30, 0.22)  # [m] depth (x), width between the palms (y), height
 TABLE_TOP = 0.90  # [m] both tables
@@ -47,6 +47,7 @@ PLACE_TOL = 0.06  # [m]
 
 class TrashBin(Scenario):
     name = "trash_bin"
+    target_mode = "fixed_offset"
     s_max = 1
     t_max = 120.0  # [s] the paper's two-minute trial
 
@@ -60,9 +61,7 @@ class TrashBin(Scenario):
         self.objects = [front, left, self.bin]
         self.state = "on_table"
         self.t_grip = self.t_placed = math.nan
-        self.T_grip_bin = np.eye(4)
-        self.relative_at_grip = np.zeros(3)
-        self.max_slip = 0.0
+        self.grip = PalmGrip(self.bin, CONTACT_TOL, SQUEEZE_TOL, SLIP_TOL)
         self.place_error = math.nan
 
         op = self.operator
@@ -88,24 +87,9 @@ class TrashBin(Scenario):
 
     def write(self, command: Command) -> None:
         T_ee = command.T_world_ee
-        if self.state == "on_table":
-            half_width = 0.5 * BIN_SIZE[1] * self.bin.T_world_box[:3, 1]
-            sides = {
-                Side.LEFT: self.bin.centre + half_width,
-                Side.RIGHT: self.bin.centre - half_width,
-            }
-            touching = all(np.linalg.norm(T_ee[s, :3, 3] - sides[s]) < CONTACT_TOL for s in SIDES)
-            gap = float(np.linalg.norm(T_ee[0, :3, 3] - T_ee[1, :3, 3]))
-            if touching and gap <= BIN_SIZE[1] + SQUEEZE_TOL:
-                self.state, self.t_grip = "carried", command.t
-                self.T_grip_bin = np.linalg.inv(grip_frame(T_ee)) @ self.bin.T_world_box
-                self.relative_at_grip = relative_position(T_ee)
-        elif self.state == "carried":
-            slip = _slip(relative_position(T_ee), self.relative_at_grip)
-            self.max_slip = max(self.max_slip, slip)
-            if slip <= SLIP_TOL:
-                self.bin.T_world_box = grip_frame(T_ee) @ self.T_grip_bin
-                return
+        if self.state == "on_table" and self.grip.take(T_ee):
+            self.state, self.t_grip = "carried", command.t
+        elif self.state == "carried" and not self.grip.carry(T_ee):
             # the grip ends: placed on the left table, or dropped
             bottom = self.bin.T_world_box[2, 3] - 0.5 * BIN_SIZE[2]
             self.place_error = float(np.linalg.norm(self.bin.centre[:2] - self.target[:2, 3]))
@@ -126,17 +110,7 @@ class TrashBin(Scenario):
             metrics={
                 "state": self.state,
                 "grip_time_s": self.t_grip,
-                "max_grip_slip_mm": 1e3 * self.max_slip,
+                "max_grip_slip_mm": 1e3 * self.grip.max_slip,
                 "place_error_mm": 1e3 * self.place_error,
             },
         )
-
-
-def _slip(relative: np.ndarray, at_grip: np.ndarray) -> float:
-    """How far the grip has opened or sheared [m]: the change of the left end effector's
-    position in the right one's frame, without its squeezing (inward) part."""
-    axis = at_grip / np.linalg.norm(at_grip)
-    change = relative - at_grip
-    along = float(change @ axis)
-    shear = change - along * axis
-    return math.hypot(max(along, 0.0), float(np.linalg.norm(shear)))

@@ -1,0 +1,152 @@
+"""The paper's studies on a scenario (SPEC §7): every cell × classifier × seed as one
+``qp-bimanual run``, aggregated into the table the paper reports.
+
+* A Study 2 task (``target_mode`` set) has four cells: all assistance off, only the
+  target mode on, all but the target on, all on.
+* Study 1 (``breakfast``) has three: ``single-arm``, ``unassisted``, ``assisted``.
+
+Each run is exactly the ``run`` command (same parser, same code path) with ``--headless``,
+the cell's options and ``--seed``; runs go to ``jobs`` worker processes. The operators
+are simulated: the table is a simulated study, never a human-subject result.
+"""
+
+from __future__ import annotations
+
+import math
+import multiprocessing
+import statistics
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+
+from qp_bimanual.errors import ConfigError
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One condition of a study: its row name and the ``run`` options that make it."""
+
+    name: str
+    options: tuple[str, ...]
+
+
+def study_cells(scenario: str) -> tuple[Cell, ...]:
+    """The cells of ``scenario``'s study (Study 2 variations or Study 1 conditions)."""
+    from qp_bimanual.scenarios import scenario_class
+
+    target = scenario_class(scenario).target_mode
+    if target is None:
+        return tuple(Cell(c, ("--condition", c)) for c in ("single-arm", "unassisted", "assisted"))
+    return (
+        Cell("all off", ("--assist", "none")),
+        Cell(f"only {target}", ("--assist", target)),
+        Cell(f"all but {target}", ("--assist", f"all,-{target}")),
+        Cell("all on", ("--assist", "all")),
+    )
+
+
+def run_one(argv: list[str]) -> dict:
+    """One headless ``qp-bimanual run`` (``argv`` after ``run``); its JSON report."""
+    from qp_bimanual.cli import build_parser, execute_run
+
+    args = build_parser().parse_args(["run", *argv, "--headless"])
+    return execute_run(args, scenario_name=args.name)[1]
+
+
+def run_study(
+    scenario: str,
+    seeds: list[int],
+    classifiers: tuple[str, ...] = ("lstm", "oracle"),
+    jobs: int = 1,
+    extra: tuple[str, ...] = (),
+) -> dict:
+    """Every cell × classifier × seed of ``scenario``'s study. ``extra``: further
+    ``run`` options for every run (``--robot``, ``--switch-margin``...).
+
+    Returns ``{"scenario", "seeds", "cells": [{"cell", "classifier", "runs": [...],
+    "summary": {...}}]}`` with each run's report trimmed to its measures."""
+    if not seeds:
+        raise ConfigError("a study needs at least one seed")
+    cells = study_cells(scenario)
+    plan = [(cell, clf) for cell in cells for clf in classifiers]
+    argvs = [
+        [scenario, *cell.options, "--classifier", clf, "--seed", str(seed), *extra]
+        for cell, clf in plan
+        for seed in seeds
+    ]
+    if jobs > 1:  # spawned workers: nothing (threads, solver state) is inherited
+        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+            reports = list(pool.map(run_one, argvs))
+    else:
+        reports = [run_one(argv) for argv in argvs]
+    out = []
+    for k, (cell, clf) in enumerate(plan):
+        runs = [_trim(r) for r in reports[k * len(seeds) : (k + 1) * len(seeds)]]
+        out.append({"cell": cell.name, "classifier": clf, "runs": runs, "summary": summarise(runs)})
+    return {"scenario": scenario, "seeds": list(seeds), "simulated_operator": True, "cells": out}
+
+
+def _trim(report: dict) -> dict:
+    keys = ("seed", "success", "s_max", "time_s", "t_max", "score", "metrics", "classification",
+            "limit_violations", "velocity_violations", "qp_failures")  # fmt: skip
+    trimmed = {k: report[k] for k in keys}
+    trimmed["tick_us"] = report["timing"]["tick_us"]
+    return trimmed
+
+
+def summarise(runs: list[dict]) -> dict:
+    """Score mean and sample sd, successes of the maximum, mean completion time of the
+    completed runs, mean frame accuracy of the classifier, and the summed health
+    counters."""
+    scores = [r["score"] for r in runs]
+    completed = [r["time_s"] for r in runs if r["success"] == r["s_max"]]
+    accuracy = [r["classification"].get("frame_accuracy") for r in runs]
+    accuracy = [a for a in accuracy if a is not None and math.isfinite(a)]
+    return {
+        "score_mean": statistics.fmean(scores),
+        "score_sd": statistics.stdev(scores) if len(scores) > 1 else 0.0,
+        "successes": sum(r["success"] for r in runs),
+        "successes_max": sum(r["s_max"] for r in runs),
+        "successes_mean": statistics.fmean(r["success"] for r in runs),
+        "successes_sd": statistics.stdev([r["success"] for r in runs]) if len(runs) > 1 else 0.0,
+        "completed": len(completed),
+        "time_completed_mean_s": statistics.fmean(completed) if completed else math.nan,
+        "frame_accuracy_mean": statistics.fmean(accuracy) if accuracy else math.nan,
+        "limit_violations": sum(r["limit_violations"] for r in runs),
+        "velocity_violations": sum(r["velocity_violations"] for r in runs),
+        "qp_failures": sum(r["qp_failures"] for r in runs),
+    }
+
+
+def markdown(study: dict) -> str:
+    """The study as a markdown table: one row per cell, one column per classifier."""
+    classifiers = list(dict.fromkeys(c["classifier"] for c in study["cells"]))
+    rows: dict[str, dict[str, dict]] = {}
+    for c in study["cells"]:
+        rows.setdefault(c["cell"], {})[c["classifier"]] = c["summary"]
+    n = len(study["seeds"])
+    head = f"| {study['scenario']} ({n} seeds) | " + " | ".join(classifiers) + " |"
+    lines = [head, "|---" * (len(classifiers) + 1) + "|"]
+    for cell, by_clf in rows.items():
+        parts = []
+        for clf in classifiers:
+            s = by_clf[clf]
+            text = (
+                f"score {s['score_mean']:.3f} ± {s['score_sd']:.3f}, "
+                f"s {s['successes_mean']:.1f} ± {s['successes_sd']:.1f} "
+                f"({s['successes']}/{s['successes_max']})"
+            )
+            if clf != "oracle" and math.isfinite(s["frame_accuracy_mean"]):
+                text += f", recognised {100 * s['frame_accuracy_mean']:.0f} %"
+            parts.append(text)
+        lines.append(f"| {cell} | " + " | ".join(parts) + " |")
+    health = [c["summary"] for c in study["cells"]]
+    lines.append("")
+    lines.append(
+        f"limit violations {sum(h['limit_violations'] for h in health)}, velocity violations "
+        f"{sum(h['velocity_violations'] for h in health)}, QP failures "
+        f"{sum(h['qp_failures'] for h in health)} over {n * len(study['cells'])} runs"
+    )
+    return "\n".join(lines)
+
+
+__all__ = ["Cell", "markdown", "run_one", "run_study", "study_cells", "summarise"]

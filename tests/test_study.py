@@ -1,0 +1,52 @@
+"""`qp-bimanual study`: the paper's cells per scenario, every run the `run` command's
+own result, aggregated into mean ± sd over seeds."""
+
+from __future__ import annotations
+
+import json
+
+import pytest
+
+from qp_bimanual.cli import main
+from qp_bimanual.scenarios.study import run_one, study_cells, summarise
+
+
+def test_cells_are_the_papers_conditions() -> None:
+    assert [c.name for c in study_cells("breakfast")] == ["single-arm", "unassisted", "assisted"]
+    cells = study_cells("trash_bin")
+    assert [c.options for c in cells] == [
+        ("--assist", "none"),
+        ("--assist", "fixed_offset"),
+        ("--assist", "all,-fixed_offset"),
+        ("--assist", "all"),
+    ]
+    assert cells[1].name == "only fixed_offset"
+
+
+def test_trash_bin_study_in_worker_processes_matches_single_runs(capsys) -> None:
+    """Seed 0 with oracle labels, two worker processes: the bin is lost without the
+    fixed-offset mode and carried with it, exactly as the single `run`s report."""
+    assert main(["study", "trash_bin", "--seeds", "1", "--classifier", "oracle",
+                 "--jobs", "2", "--json", "-"]) == 0  # fmt: skip
+    study = json.loads(capsys.readouterr().out)
+    assert study["simulated_operator"] is True and study["seeds"] == [0]
+    by_cell = {c["cell"]: c for c in study["cells"]}
+    assert by_cell["all off"]["summary"]["successes"] == 0
+    assert by_cell["only fixed_offset"]["summary"]["successes"] == 1
+    alone = run_one(["trash_bin", "--assist", "fixed_offset", "--classifier", "oracle"])
+    assert by_cell["only fixed_offset"]["runs"][0]["score"] == alone["score"]
+    assert main(["study", "trash_bin", "--seeds", "0"]) == 2
+    assert "--seeds" in capsys.readouterr().err
+
+
+def test_summary_is_mean_and_sample_sd() -> None:
+    runs = [
+        {"score": s, "success": k, "s_max": 2, "time_s": t, "classification": {},
+         "limit_violations": 0, "velocity_violations": 0, "qp_failures": 0}
+        for s, k, t in ((1.5, 2, 30.0), (0.5, 1, 120.0))
+    ]  # fmt: skip
+    summary = summarise(runs)
+    assert summary["score_mean"] == pytest.approx(1.0)
+    assert summary["score_sd"] == pytest.approx(0.7071, abs=1e-4)
+    assert summary["successes"] == 3 and summary["successes_max"] == 4
+    assert summary["completed"] == 1 and summary["time_completed_mean_s"] == 30.0
