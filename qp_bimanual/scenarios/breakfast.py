@@ -99,10 +99,10 @@ BOWL_SIZE = (0.18, 0.18, 0.08)  # [m]
 BOWL_TARGET = (0.38, 0.33)  # [m] (x, y) on the left table
 EGGS = ((0.40, -0.26), (0.50, -0.26))  # [m]
 EGG_SIZE = (0.05, 0.05, 0.06)  # [m]
-CONTAINERS = {  # name: ((x, y) on the front table [m], size [m], lid action)
-    "peppers": ((0.38, 0.19), (0.08, 0.08, 0.12), "pull"),
-    "salt": ((0.48, 0.19), (0.07, 0.07, 0.16), "flick"),
-    "juice": ((0.58, 0.19), (0.08, 0.08, 0.18), "twist"),
+CONTAINERS = {  # name: ((x, y) on the front table [m], size [m], lid action, colour)
+    "peppers": ((0.38, 0.19), (0.08, 0.08, 0.12), "pull", 0x3F9F3F),
+    "salt": ((0.48, 0.19), (0.07, 0.07, 0.16), "flick", 0x3F6FBF),
+    "juice": ((0.58, 0.19), (0.08, 0.08, 0.18), "twist", 0xE08020),
 }
 CUPS = {"A": (0.60, 0.07), "B": (0.60, -0.07)}  # [m] A holds the "egg yolks"
 CUP_SIZE = (0.07, 0.07, 0.08)  # [m]
@@ -169,6 +169,8 @@ class _Item:
 
 
 class Breakfast(Scenario):
+    """The breakfast task (the module docstring has the sub-tasks and rules)."""
+
     name = "breakfast"
     s_max = len(SUBTASKS)
     t_max = 600.0  # [s] the paper's ten minutes
@@ -187,9 +189,8 @@ class Breakfast(Scenario):
         for k, xy in enumerate(EGGS, start=1):
             self._add(f"egg_{k}", EGG_SIZE, xy, 0xF2E6C8)
         self.lids: dict[str, Box] = {}
-        for name, (xy, size, _) in CONTAINERS.items():
-            self._add(name, size, xy, {"peppers": 0x3F9F3F, "salt": 0x3F6FBF}.get(name, 0xE08020),
-                      is_open=False, full=True)  # fmt: skip
+        for name, (xy, size, _, colour) in CONTAINERS.items():
+            self._add(name, size, xy, colour, is_open=False, full=True)
             self.lids[name] = Box(f"{name}_lid", (size[0] + 0.005, size[1] + 0.005, 0.02))
             self.objects.append(self.lids[name])
         for name, xy in CUPS.items():
@@ -334,7 +335,7 @@ class Breakfast(Scenario):
         self._rest()
 
     def _open_and_pour(self, name: str) -> None:
-        xy, size, action = CONTAINERS[name]
+        _, size, action, _ = CONTAINERS[name]
         opening, pouring = f"open_{name}", f"pour_{name}"
         item = self.items[name]
         op = self.operator
