@@ -65,6 +65,34 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
         "--model", default=None, help="action classifier model (.npz; default: the shipped one)"
     )
     _add_switch_margin(p)
+    _add_backend_options(p)
+
+
+def _add_backend_options(p: argparse.ArgumentParser) -> None:
+    from qp_bimanual.backends.groove import SOLVERS, VARIANTS
+
+    p.add_argument(
+        "--backend",
+        choices=("qp", "groove"),
+        default="qp",
+        help="IK backend: qp (placo, hard limits; default) or groove (RelaxedIK-style "
+        "groove-loss NLP, for comparison)",
+    )
+    p.add_argument(
+        "--groove-solver", choices=SOLVERS, default="sqp",
+        help="groove backend solver: sqp (CasADi sqpmethod + qrqp, default), ipopt, slsqp",
+    )  # fmt: skip
+    p.add_argument(
+        "--groove-variant", choices=VARIANTS, default="bounded",
+        help="groove velocity limits: bounded (hard per-tick bounds, default) or relaxedik "
+        "(soft only, as upstream RelaxedIK)",
+    )  # fmt: skip
+
+
+def _groove_config(args: argparse.Namespace):
+    from qp_bimanual.backends.groove import GrooveConfig
+
+    return GrooveConfig(solver=args.groove_solver, variant=args.groove_variant)
 
 
 def _add_switch_margin(p: argparse.ArgumentParser) -> None:
@@ -100,7 +128,8 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progress", action="store_true", help="show a progress bar")
 
 
-def _make_controller(args: argparse.Namespace):
+def make_controller(args: argparse.Namespace):
+    """The shared controller (and classifier) the run options ask for."""
     from qp_bimanual.classifier import ActionClassifier
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
     from qp_bimanual.conditions import condition_config, parse_assist
@@ -115,6 +144,8 @@ def _make_controller(args: argparse.Namespace):
         self_collision_margin=args.collision_margin,
         self_collision_trigger=args.collision_trigger,
         retarget=RetargetConfig(motion_scale=args.scale),
+        backend=args.backend,
+        groove=_groove_config(args),
     )
     config = condition_config(args.condition, parse_assist(args.assist), config)
     # the classifier runs in every condition (its accuracy is reported), but only the
@@ -152,17 +183,20 @@ def execute_run(
     realtime: bool = False,
     meta: dict | None = None,
     scenario_name: str | None = None,
+    controller=None,
+    extra_sinks: tuple = (),
 ):
-    """Run ``source`` (or the scenario ``scenario_name``) through a controller built
-    from ``args``, with the viewer / recorder the options ask for. Returns the run
-    summary and, for a scenario, its report (the ``run`` command's JSON)."""
+    """Run ``source`` (or the scenario ``scenario_name``) through ``controller`` (default:
+    one built from ``args``), with the viewer / recorder the options ask for and
+    ``extra_sinks``. Returns the run summary and, for a scenario, its report (the
+    ``run`` command's JSON)."""
     import dataclasses
 
     from qp_bimanual.conditions import assist_text
     from qp_bimanual.recorder import RunRecorder
     from qp_bimanual.session import run_session
 
-    controller = _make_controller(args)
+    controller = controller if controller is not None else make_controller(args)
     sinks = []
     scenario = None
     if scenario_name is not None:
@@ -195,6 +229,7 @@ def execute_run(
             {"robot": controller.robot.name, "dt": controller.config.dt, **(meta or {})},
         ).open()
         sinks.append(recorder)
+    sinks.extend(extra_sinks)
     try:
         summary = run_session(
             source,
@@ -276,6 +311,18 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_compare(args: argparse.Namespace) -> int:
+    from qp_bimanual.compare import format_table, parse_backends, run_compare
+
+    scenarios = tuple(name for name in args.scenarios.split(",") if name)
+    backends = parse_backends(args.backends)
+    result = run_compare(
+        args.robot, scenarios, args.seeds, args.classifier, backends, plots=args.plots
+    )
+    _emit(args.json, json.dumps(result, indent=2), format_table(result))
+    return 0
+
+
 def cmd_demo(args: argparse.Namespace) -> int:
     from qp_bimanual.input import SimulatedOperatorSource
 
@@ -305,7 +352,13 @@ def cmd_bench(args: argparse.Namespace) -> int:
 def cmd_modes(args: argparse.Namespace) -> int:
     from qp_bimanual.modes import MODE_NAMES, format_table, run_modes, targets_met
 
-    results = run_modes(args.robot, seed=args.seed, modes=args.modes or list(MODE_NAMES))
+    results = run_modes(
+        args.robot,
+        seed=args.seed,
+        modes=args.modes or list(MODE_NAMES),
+        backend=args.backend,
+        groove=_groove_config(args),
+    )
     _emit(args.json, json.dumps(results, indent=2), format_table(results))
     return 0 if targets_met(results) else 1
 
@@ -469,6 +522,27 @@ def build_parser() -> argparse.ArgumentParser:
     )
     study.set_defaults(func=cmd_study)
 
+    compare = sub.add_parser(
+        "compare", help="QP against every groove-loss solver and variant on the same scenarios"
+    )
+    compare.add_argument("--robot", default="qpb-torso", help="robot (default qpb-torso)")
+    compare.add_argument(
+        "--scenarios", default="trash_bin,open_bottle",
+        help="comma list of scenarios (default trash_bin,open_bottle)",
+    )  # fmt: skip
+    compare.add_argument("--seeds", type=int, default=1, help="seeds per scenario (default 1)")
+    compare.add_argument("--classifier", choices=("lstm", "oracle"), default="lstm")
+    compare.add_argument(
+        "--backends", default="all",
+        help="comma list of backend labels (qp, groove-<sqp|ipopt|slsqp>-<bounded|relaxedik>); "
+        "default all. The QP always runs first",
+    )  # fmt: skip
+    compare.add_argument("--plots", metavar="DIR", help="write latency and error plots here")
+    compare.add_argument(
+        "--json", metavar="PATH", help="write the comparison as JSON ('-' = stdout)"
+    )
+    compare.set_defaults(func=cmd_compare)
+
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
     replay.add_argument("file", type=Path, help="hand-trajectory file (SPEC section 9 format)")
     _add_robot_options(replay)
@@ -499,6 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     modes.add_argument("--modes", nargs="*", default=None, help="subset of the experiments")
     modes.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
     modes.add_argument("--json", metavar="PATH", help="write results as JSON ('-' = stdout only)")
+    _add_backend_options(modes)
     modes.set_defaults(func=cmd_modes)
 
     gd = sub.add_parser(

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
+from qp_bimanual.backends.groove import GrooveBackend, GrooveConfig
 from qp_bimanual.backends.qp import PlacoQPBackend
 from qp_bimanual.classifier.online import ActionClassifier
 from qp_bimanual.command import Command, TickDiagnostics
@@ -32,6 +33,7 @@ from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import JointPositionLimits, JointVelocityLimits, SelfCollisionAvoidance
 
+BACKENDS: tuple[str, ...] = ("qp", "groove")
 # Numerical slack when *verifying* the solver output: QP solvers meet bounds to ~1e-9.
 LIMIT_TOLERANCE = 1e-7  # [rad]
 
@@ -50,6 +52,9 @@ class ControllerConfig:
         auto_engage: engage the ``arms`` at the first valid sample.
         arms: which arms follow their hand (``("right",)``: the single-arm condition,
             the left arm stays at its ready pose).
+        backend: the IK backend, ``qp`` (placo, hard limits; default) or ``groove``
+            (the RelaxedIK-style groove-loss NLP of :mod:`qp_bimanual.backends.groove`,
+            for comparison), with ``groove`` its settings.
     """
 
     dt: float = 0.01  # [s]
@@ -61,16 +66,27 @@ class ControllerConfig:
     assistance: AssistanceConfig = field(default_factory=AssistanceConfig)
     auto_engage: bool = True
     arms: tuple[str, ...] = ("left", "right")
+    backend: str = "qp"
+    groove: GrooveConfig = field(default_factory=GrooveConfig)
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
             raise ConfigError(f"ControllerConfig.dt must be in [1e-4, 0.1] s, got {self.dt!r}")
+        if self.backend not in BACKENDS:
+            raise ConfigError(
+                f"ControllerConfig.backend must be one of {BACKENDS}, got {self.backend!r}"
+            )
         names = {side.label for side in SIDES}
         if not self.arms or not set(self.arms) <= names or len(set(self.arms)) != len(self.arms):
             raise ConfigError(
                 f"ControllerConfig.arms must name distinct arms of {sorted(names)}, "
                 f"got {self.arms!r}"
             )
+
+    @property
+    def backend_label(self) -> str:
+        """``qp`` or ``groove-<solver>-<variant>``."""
+        return "qp" if self.backend == "qp" else self.groove.label
 
     @property
     def arm_sides(self) -> tuple[Side, ...]:
@@ -150,7 +166,11 @@ class SharedController:
         self.retargeter = MimicryRetargeter(
             robot.description.R_world_tracking, scale, config.retarget
         )
-        self.backend = PlacoQPBackend(robot, config.dt)
+        self.backend = (
+            PlacoQPBackend(robot, config.dt)
+            if config.backend == "qp"
+            else GrooveBackend(robot, config.dt, config.groove)
+        )
         self._max_step = robot.v_max * config.dt  # [rad] per tick
         self._ee_frames = tuple((side, robot.ee_frame(side)) for side in SIDES)
         self.stats = LoopStats()
@@ -164,6 +184,7 @@ class SharedController:
             raise ConfigError(f"reset: q must have {self.robot.n_joints} entries, got {q0.shape}")
         self.q = np.clip(q0, self.robot.q_lower, self.robot.q_upper)
         self.robot.set_q(self.q)
+        self.backend.reset()
         self.T_world_ee = self._ee_poses()
         self.retargeter.reset_goals(self.T_world_ee)
         self.policy = AssistancePolicy(

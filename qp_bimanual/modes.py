@@ -26,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from qp_bimanual.backends.groove import GrooveConfig
 from qp_bimanual.command import Command
 from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.errors import ConfigError
@@ -188,9 +189,19 @@ def seeking_script(seed: int, reach: tuple[float, float, float] = (0.40, 0.0, 0.
     return Script(position, rotation, labels, int(round(LEAD_IN / DT)))
 
 
-def run_script(robot: LoadedRobot, script: Script, assistance: AssistanceConfig) -> list[Command]:
-    """Drive a fresh controller through ``script`` with its oracle labels."""
-    controller = SharedController(robot, ControllerConfig(dt=DT, assistance=assistance))
+def run_script(
+    robot: LoadedRobot,
+    script: Script,
+    assistance: AssistanceConfig,
+    backend: str = "qp",
+    groove: GrooveConfig | None = None,
+) -> list[Command]:
+    """Drive a fresh controller (IK ``backend``) through ``script`` with its oracle
+    labels."""
+    config = ControllerConfig(
+        dt=DT, assistance=assistance, backend=backend, groove=groove or GrooveConfig()
+    )
+    controller = SharedController(robot, config)
     return [
         controller.step(frame, t=frame.t, action=frame.label or "null") for frame in script.frames()
     ]
@@ -293,8 +304,15 @@ HEALTH_KEYS: tuple[str, ...] = (
 )
 
 
-def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | None = None) -> dict:
-    """Run the experiments (all, or ``modes``). Returns ``{mode: {"on": {metric: value,
+def run_modes(
+    robot_name: str | None = None,
+    seed: int = 0,
+    modes: list[str] | None = None,
+    backend: str = "qp",
+    groove: GrooveConfig | None = None,
+) -> dict:
+    """Run the experiments (all, or ``modes``) on the IK ``backend`` (the hard
+    fixed-offset variant is the QP's only). Returns ``{mode: {"on": {metric: value,
     ...}, "off": {...}, ["on_hard": {...} (fixed_offset, hard relative pose),]
     ["on_off_ratio": r,] "targets": {metric: {"limit", "unit", "value", "met"}}}, ...,
     "meta": {"robot", "seed", "dt_s", "simulated_operator"}}``; metric names end in their
@@ -325,11 +343,11 @@ def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | N
             ("on", AssistanceConfig(enabled=AssistanceFlags.only(name))),
             ("off", AssistanceConfig(enabled=AssistanceFlags.none())),
         ]
-        if name == "fixed_offset":  # the default is soft; show the hard variant too
+        if name == "fixed_offset" and backend == "qp":  # soft by default; show hard too
             only = AssistanceFlags.only(name)
             runs.append(("on_hard", AssistanceConfig(enabled=only, fixed_offset_priority="hard")))
         for state, assistance in runs:
-            commands = run_script(robot, script, assistance)
+            commands = run_script(robot, script, assistance, backend, groove)
             entry[state] = {**metric(commands, script), **_health(commands)}
         if name == "seeking":
             on, off = entry["on"]["seeking_error_mean_mm"], entry["off"]["seeking_error_mean_mm"]
@@ -348,7 +366,9 @@ def run_modes(robot_name: str | None = None, seed: int = 0, modes: list[str] | N
                     "met": bool(target.met(value)),
                 }
         results[name] = entry
-    meta = {"robot": robot.name, "seed": seed, "dt_s": DT, "simulated_operator": True}
+    label = "qp" if backend == "qp" else (groove or GrooveConfig()).label
+    meta = {"robot": robot.name, "seed": seed, "dt_s": DT, "simulated_operator": True,
+            "backend": label}  # fmt: skip
     return {**results, "meta": meta}
 
 

@@ -54,6 +54,7 @@ class RunSummary:
     condition: str | None = None  # study condition (qp_bimanual.conditions), if set
     assist: str | None = None  # enabled assistance modes, if set
     classifier: str | None = None  # "lstm", "oracle" or None (no action recognition)
+    backend: str = "qp"  # the IK backend: qp or groove-<solver>-<variant>
 
     def to_json(self) -> str:
         return json.dumps(asdict(self), indent=2)
@@ -61,7 +62,7 @@ class RunSummary:
     def human(self) -> str:
         lines = [
             f"robot {self.robot}: {self.ticks} ticks ({self.duration_s:.2f} s of input), "
-            f"self-collision {'on' if self.self_collision else 'off'}",
+            f"self-collision {'on' if self.self_collision else 'off'}, IK backend {self.backend}",
             f"invalid samples {self.invalid_samples}, tracker jumps absorbed {self.rejected_jumps}",
         ]
         for side in SIDES:
@@ -200,4 +201,5 @@ def run_session(
             else None
         ),
         assist_metrics=assist.result(),
+        backend=controller.config.backend_label,
     )

@@ -382,6 +382,9 @@ class PlacoQPBackend:
                 compiled.disable()
         self._structure, self._bound = structure, bound
 
+    def reset(self) -> None:
+        """Nothing to forget: a QP step depends only on the current configuration."""
+
     # -- solving -----------------------------------------------------------------------
     def _try_solve(self, q_start_full: np.ndarray) -> tuple[np.ndarray | None, str]:
         wrapper = self.robot.wrapper
