@@ -5,7 +5,9 @@ input, the same classifier) in one process, one after the other: the QP and each
 groove solver × variant (:data:`BACKENDS`). Per backend, pooled over the runs:
 
 * ``tick_us`` median and p99 of the whole controller tick, and ``ratio_to_qp`` (the
-  same statistics over the QP's, measured in this run);
+  same statistics over the QP's, measured in this run); ``ik_us`` and
+  ``ik_ratio_to_qp`` for the backend's solve alone (the tick's ``qp`` stage: the rest
+  of the tick, retargeting, classifier, policy and safety, is shared);
 * tracking error (end effector against its goal, mm, median and max);
 * the assistance metrics over the scenarios' ground-truth segments: fixed-offset
   relative deviation, held end-effector drift, handover distance mismatch (mm, max);
@@ -40,6 +42,9 @@ BACKENDS: tuple[tuple[str, str, str], ...] = (
 )
 
 
+SPEED_TARGET = 20.0  # the QP tick this many times faster than the fastest groove one
+
+
 def label_of(backend: str, solver: str, variant: str) -> str:
     return "qp" if backend == "qp" else f"groove-{solver}-{variant}"
 
@@ -64,6 +69,7 @@ class _Trace:
     """A sink recording what the comparison needs from every tick."""
 
     tick_us: list[float] = field(default_factory=list)
+    ik_us: list[float] = field(default_factory=list)  # the backend's solve alone
     error_mm: list[float] = field(default_factory=list)  # the worse arm's
     q: list[np.ndarray] = field(default_factory=list)
     t: list[float] = field(default_factory=list)
@@ -71,6 +77,7 @@ class _Trace:
     def write(self, command) -> None:
         d = command.diagnostics
         self.tick_us.append(d.timing_us["tick"])
+        self.ik_us.append(d.timing_us["qp"])
         self.error_mm.append(1e3 * float(np.max(d.position_error_m)))
         self.q.append(command.q)
         self.t.append(command.t)
@@ -163,9 +170,11 @@ def run_compare(
                 })  # fmt: skip
                 backend_traces.append(trace)
         ticks = np.concatenate([tr.tick_us for tr in backend_traces])
+        ik = np.concatenate([tr.ik_us for tr in backend_traces])
         errors = np.concatenate([tr.error_mm for tr in backend_traces])
         out[label] = {
             "tick_us": {"median": float(np.median(ticks)), "p99": float(np.percentile(ticks, 99))},
+            "ik_us": {"median": float(np.median(ik)), "p99": float(np.percentile(ik, 99))},
             "tracking_error_mm": {"median": float(np.median(errors)), "max": float(errors.max())},
             "fixed_offset_deviation_mm": _nanmax(r["fixed_offset_deviation_mm"] for r in runs),
             "hold_drift_mm": _nanmax(r["hold_drift_mm"] for r in runs),
@@ -184,9 +193,10 @@ def run_compare(
             "runs": runs,
         }
         traces[label] = backend_traces
-    qp = out["qp"]["tick_us"]
+    qp, qp_ik = out["qp"]["tick_us"], out["qp"]["ik_us"]
     for entry in out.values():
         entry["ratio_to_qp"] = {k: entry["tick_us"][k] / qp[k] for k in ("median", "p99")}
+        entry["ik_ratio_to_qp"] = {k: entry["ik_us"][k] / qp_ik[k] for k in ("median", "p99")}
     meta = {"robot": robot, "scenarios": list(scenarios), "seeds": seeds,
             "classifier": classifier, "simulated_operator": True}  # fmt: skip
     result = {"backends": out, "meta": meta}
@@ -246,19 +256,21 @@ def _plots(traces: dict[str, list[_Trace]], out: Path) -> list[str]:
 
 
 def format_table(result: dict) -> str:
-    """The comparison as a markdown table."""
+    """The comparison as a markdown table, and the speed target's verdict."""
     meta = result["meta"]
     head = (
-        "| backend | tick µs median / p99 | × QP median / p99 | tracking error mm median / "
-        "max | fixed-offset dev. mm | hold drift mm | handover mismatch mm | limit / velocity "
-        "violations | min clearance mm | jerk RMS rad/s³ | failures / capped of solves | "
-        "success | score |"
+        "| backend | tick µs median / p99 | × QP | IK solve µs median / p99 | × QP | "
+        "tracking error mm median / max | fixed-offset dev. mm | hold drift mm | handover "
+        "mismatch mm | limit / velocity violations | min clearance mm | jerk RMS rad/s³ | "
+        "failures / capped of solves | success | score |"
     )
-    lines = [head, "|---" * 13 + "|"]
+    lines = [head, "|---" * 15 + "|"]
     for label, e in result["backends"].items():
         lines.append(
             f"| {label} | {e['tick_us']['median']:.0f} / {e['tick_us']['p99']:.0f} | "
             f"{e['ratio_to_qp']['median']:.1f} / {e['ratio_to_qp']['p99']:.1f} | "
+            f"{e['ik_us']['median']:.0f} / {e['ik_us']['p99']:.0f} | "
+            f"{e['ik_ratio_to_qp']['median']:.1f} / {e['ik_ratio_to_qp']['p99']:.1f} | "
             f"{e['tracking_error_mm']['median']:.2f} / {e['tracking_error_mm']['max']:.1f} | "
             f"{e['fixed_offset_deviation_mm']:.2f} | {e['hold_drift_mm']:.2f} | "
             f"{e['handover_mismatch_mm']:.1f} | {e['limit_violations']} / "
@@ -266,12 +278,22 @@ def format_table(result: dict) -> str:
             f"{e['solver_failures']} / {e['capped_solves']} of {e['solves']} | "
             f"{e['success']}/{e['s_max']} | {e['score_mean']:.3f} |"
         )
+    groove = {k: e for k, e in result["backends"].items() if k != "qp"}
     lines.append("")
+    if groove:
+        fastest = min(groove, key=lambda k: groove[k]["tick_us"]["median"])
+        ratio = groove[fastest]["ratio_to_qp"]["median"]
+        verdict = "met" if ratio >= SPEED_TARGET else "missed"
+        lines.append(
+            f"QP tick {ratio:.1f}x faster (median) than the fastest groove backend, "
+            f"{fastest} (target >= {SPEED_TARGET:g}x: {verdict}); IK solve alone "
+            f"{groove[fastest]['ik_ratio_to_qp']['median']:.1f}x."
+        )
     lines.append(
         f"robot {meta['robot']}, scenarios {', '.join(meta['scenarios'])}, {meta['seeds']} "
         f"seed(s), classifier {meta['classifier']}, simulated operator; all backends in one "
         "run. relaxedik: velocity limits soft only, as upstream RelaxedIK; bounded: hard "
-        "per-tick bounds."
+        "per-tick bounds. Violations are the solver output's, before the safety stage."
     )
     return "\n".join(lines)
 

@@ -12,10 +12,12 @@ from qp_bimanual.cli import main
 from qp_bimanual.compare import BACKENDS, parse_backends
 from qp_bimanual.errors import ConfigError
 
-KEYS = {"tick_us", "ratio_to_qp", "tracking_error_mm", "fixed_offset_deviation_mm",
-        "hold_drift_mm", "handover_mismatch_mm", "limit_violations", "velocity_violations",
-        "clearance_min_mm", "jerk_rms", "jerk_max", "solver_failures", "capped_solves",
-        "success", "s_max", "score_mean", "runs"}  # fmt: skip
+KEYS = {
+    "tick_us", "ratio_to_qp", "ik_us", "ik_ratio_to_qp", "tracking_error_mm",
+    "fixed_offset_deviation_mm", "hold_drift_mm", "handover_mismatch_mm",
+    "limit_violations", "velocity_violations", "clearance_min_mm", "jerk_rms", "jerk_max",
+    "solver_failures", "capped_solves", "success", "s_max", "score_mean", "runs",
+}  # fmt: skip
 
 
 def test_compare_qp_and_groove_on_the_trash_bin(capsys, tmp_path) -> None:

@@ -26,8 +26,12 @@ def test_groove_derivative_matches_finite_differences(shape: Groove) -> None:
     h = 1e-6
     numeric = (shape(x + h) - shape(x - h)) / (2 * h)
     np.testing.assert_allclose(shape.derivative(x), numeric, rtol=1e-6, atol=1e-6)
-    if shape.t == 0.0:
+    if shape.t == 0.0:  # the squared-argument forms the NLP uses
         np.testing.assert_allclose(shape.of_square(x**2), shape(x), rtol=1e-12, atol=1e-12)
+        s2 = np.linspace(0.01, 2.0, 30)
+        slope = (shape.of_square(s2 + h) - shape.of_square(s2 - h)) / (2 * h)
+        np.testing.assert_allclose(shape.slope_of_square(s2), slope, rtol=1e-6, atol=1e-6)
+        assert (shape.slope_of_square(s2) >= 0.0).all()  # the Gauss–Newton weight
     with pytest.raises(ConfigError, match="positive even integer"):
         Groove(g=3)
 
@@ -130,3 +134,18 @@ def test_failures_hold_the_configuration() -> None:
     assert result.status == "hold" and "exploded" in result.error
     np.testing.assert_array_equal(result.q, robot.get_q())
     assert backend.stats.holds == 1
+
+
+def test_command_line_selects_the_backend(capsys) -> None:
+    """`demo --backend groove --groove-solver ipopt --groove-variant relaxedik` runs the
+    groove backend and says so in its summary."""
+    import json
+
+    from qp_bimanual.cli import main
+
+    args = ["demo", "--headless", "--duration", "0.5", "--json", "-", "--backend", "groove",
+            "--groove-solver", "ipopt", "--groove-variant", "relaxedik"]  # fmt: skip
+    assert main(args) == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert summary["backend"] == "groove-ipopt-relaxedik" and summary["ticks"] == 51
+    assert summary["qp_failures"] == 0

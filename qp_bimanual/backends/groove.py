@@ -37,8 +37,12 @@ JointVelocityLimits         bounds |θ − q₁| ≤ v_max·dt in the ``bounded`
 ==========================  ===========================================================
 
 Solvers (all warm-started, each with an iteration cap): CasADi ``sqpmethod`` with the
-``qrqp`` QP solver (``sqp``, default), IPOPT (``ipopt``), and SciPy SLSQP (``slsqp``,
-RelaxedIK's original) on CasADi-generated gradients. A solve that fails, returns
+``qrqp`` QP solver and a Gauss–Newton Hessian (``sqp``, default), IPOPT (``ipopt``), and
+SciPy SLSQP (``slsqp``, RelaxedIK's original) on CasADi-generated gradients. The exact
+Hessian of a groove objective is indefinite wherever a residual is not small (the FK's
+curvature times the residual, and the groove's well): plain exact-Hessian SQP then takes
+steps that do not descend (measured: 708 of 3,000 plates ticks held in the
+``relaxedik`` variant) and, regularised, needs 3× the time. A solve that fails, returns
 non-finite values or ends worse than standing still (the objective above its value at
 q₁) holds the configuration (status ``hold``), like the QP backend's last resort; a
 solve stopped by its iteration cap is used (``capped``, counted in :attr:`stats`).
@@ -72,6 +76,7 @@ from qp_bimanual.tasks import (
 
 SOLVERS: tuple[str, ...] = ("sqp", "ipopt", "slsqp")
 VARIANTS: tuple[str, ...] = ("bounded", "relaxedik")
+HESSIANS: tuple[str, ...] = ("gauss-newton", "exact")
 
 
 @dataclass(frozen=True)
@@ -106,6 +111,13 @@ class Groove:
             raise ConfigError("Groove.of_square needs t = 0")
         exp = np.exp if isinstance(x2, (float, int, np.ndarray)) else _casadi().exp
         return -exp(-(x2 ** (self.d // 2)) / (2.0 * self.c**2)) + self.f * x2 ** (self.g // 2)
+
+    def slope_of_square(self, x2):
+        """dG/d(x²) for t = 0 (x² ≥ 0): (d/2) s^(d/2−1) e^(−s^(d/2)/2c²) / 2c² +
+        f (g/2) s^(g/2−1), s = x². Non-negative: the Gauss–Newton weight."""
+        exp = np.exp if isinstance(x2, (float, int, np.ndarray)) else _casadi().exp
+        c2, hd, hg = 2.0 * self.c**2, self.d // 2, self.g // 2
+        return exp(-(x2**hd) / c2) * hd * x2 ** (hd - 1) / c2 + self.f * hg * x2 ** (hg - 1)
 
     def derivative(self, x):
         """d groove / dx = exp(−u^d / 2c²) · d u^(d−1) / 2c² + f g u^(g−1), u = x − t.
@@ -154,6 +166,11 @@ class GrooveConfig:
         weights: term weights.
         groove: the loss shape of every term (SPEC defaults t 0, d 2, c 0.1, f 10, g 2).
         capsule_points: points sampled on each collision capsule's segment.
+        hessian: the ``sqp`` solver's Hessian: ``gauss-newton`` (default; for each term
+            w·G(‖r‖²), w·2G'(‖r‖²)·JᵀJ: positive semidefinite, so every QP step is a
+            descent step, and about half the cost of the exact one) or ``exact``
+            (CasADi's, regularised where indefinite). IPOPT always uses its exact
+            Hessian with its own inertia correction.
     """
 
     solver: str = "sqp"
@@ -162,7 +179,7 @@ class GrooveConfig:
     weights: GrooveWeights = field(default_factory=GrooveWeights)
     groove: Groove = field(default_factory=Groove)
     capsule_points: int = 3
-    hessian: str = "exact"
+    hessian: str = "gauss-newton"
 
     def __post_init__(self) -> None:
         if self.solver not in SOLVERS:
@@ -174,6 +191,10 @@ class GrooveConfig:
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
             raise ConfigError(
                 f"GrooveConfig.max_iterations must be >= 1, got {self.max_iterations}"
+            )
+        if self.hessian not in HESSIANS:
+            raise ConfigError(
+                f"GrooveConfig.hessian must be one of {HESSIANS}, got {self.hessian!r}"
             )
         if not (isinstance(self.capsule_points, int) and self.capsule_points >= 1):
             raise ConfigError(
@@ -250,49 +271,56 @@ class GrooveBackend:
         q1, q2, q3 = P.add("q1", n), P.add("q2", n), P.add("q3", n)
         groove = config.groove
 
-        def term(x2):  # groove of a distance given its square
-            return groove.of_square(x2)
+        # every term is w · G(‖r(θ)‖²): its weight symbol, its residual r and G (the
+        # groove, or the identity for the plain quadratic posture term)
+        terms: list[tuple[object, object, bool]] = []
 
-        terms = []
-        dq = theta - q1
-        terms.append(P.add("w_joint_velocity", 1) * term(ca.sumsqr(dq)))
-        terms.append(P.add("w_joint_acceleration", 1) * term(ca.sumsqr(theta - 2 * q1 + q2)))
-        terms.append(P.add("w_joint_jerk", 1) * term(ca.sumsqr(theta - 3 * q1 + 3 * q2 - q3)))
+        def add(weight: str, residual, grooved: bool = True) -> None:
+            terms.append((P.add(weight, 1), residual, grooved))
+
+        add("w_joint_velocity", theta - q1)
+        add("w_joint_acceleration", theta - 2 * q1 + q2)
+        add("w_joint_jerk", theta - 3 * q1 + 3 * q2 - q3)
         ee = {side: kin.frame_pose(robot.ee_frame(side)) for side in SIDES}
         for side in SIDES:
             tag = side.label
             R, p = ee[side]
             p_goal, R_goal = P.add(f"{tag}_p_goal", 3), ca.reshape(P.add(f"{tag}_R_goal", 9), 3, 3)
-            terms.append(P.add(f"{tag}_w_position", 1) * term(ca.sumsqr(p - p_goal)))
-            terms.append(P.add(f"{tag}_w_orientation", 1) * term(0.5 * ca.sumsqr(R - R_goal)))
-            p_prev = P.add(f"{tag}_p_prev", 3)
-            terms.append(P.add(f"{tag}_w_ee_velocity", 1) * term(ca.sumsqr(p - p_prev)))
+            add(f"{tag}_w_position", p - p_goal)
+            add(f"{tag}_w_orientation", ca.vec(R - R_goal) / math.sqrt(2.0))
+            add(f"{tag}_w_ee_velocity", p - P.add(f"{tag}_p_prev", 3))
             p_proxy = P.add(f"{tag}_p_proxy", 3)
             R_proxy = ca.reshape(P.add(f"{tag}_R_proxy", 9), 3, 3)
-            terms.append(P.add(f"{tag}_w_f1", 1) * term(ca.sumsqr(p - p_proxy)))
-            terms.append(P.add(f"{tag}_w_f3", 1) * term(0.5 * ca.sumsqr(R - R_proxy)))
+            add(f"{tag}_w_f1", p - p_proxy)
+            add(f"{tag}_w_f3", ca.vec(R - R_proxy) / math.sqrt(2.0))
         gap = ee[Side.LEFT][1] - ee[Side.RIGHT][1]
         d_f = P.add("d_f", 1)
-        terms.append(P.add("w_f2", 1) * term((ca.sqrt(ca.sumsqr(gap) + 1e-12) - d_f) ** 2))
+        add("w_f2", ca.sqrt(ca.sumsqr(gap) + 1e-12) - d_f)
         q_ref = P.add("q_ref", n)
-        terms.append(P.add("w_posture", 1) * ca.sumsqr(theta - q_ref))
+        add("w_posture", theta - q_ref, grooved=False)
         self._collision_pairs = 0
         if robot.description.self_collision.pairs:
-            violation = self._collision_violation(kin, P)
-            terms.append(P.add("w_collision", 1) * term(violation))
-        objective = sum(terms[1:], terms[0])
+            add("w_collision", self._collision_residual(kin, P))
+        objective = 0
+        gauss_newton = 0  # Σ w · 2 G'(s) JᵀJ, s = ‖r‖²: positive semidefinite
+        for weight, r, grooved in terms:
+            s2 = ca.sumsqr(r)
+            objective += weight * (groove.of_square(s2) if grooved else s2)
+            slope = groove.slope_of_square(s2) if grooved else 1.0
+            J = ca.jacobian(r, theta)
+            gauss_newton += weight * 2.0 * slope * ca.mtimes(J.T, J)
         self._P, self._theta = P, theta
         p_vec = P.vector()
         self._objective = ca.Function("groove_objective", [theta, p_vec], [objective])
-        self._solve = self._make_solver(ca, theta, p_vec, objective)
+        self._solve = self._make_solver(ca, theta, p_vec, objective, gauss_newton)
         self._x_prev: np.ndarray | None = None
         self.reset()
 
-    def _collision_violation(self, kin: SymbolicKinematics, P: _Parameters):
-        """Σ v² over the checked pairs' sampled distances d, v = max(0, trigger − d) /
-        (trigger − margin): capsule point to capsule point (less both radii), capsule
-        point to box (less the capsule's radius); for two boxes, the first one's
-        capsule against the second box."""
+    def _collision_residual(self, kin: SymbolicKinematics, P: _Parameters):
+        """v over the checked pairs' sampled distances d, v = max(0, trigger − d) /
+        (trigger − margin) (its squared norm is the collision χ): capsule point to
+        capsule point (less both radii), capsule point to box (less the capsule's
+        radius); for two boxes, the first one's capsule against the second box."""
         ca = _casadi()
         robot, n_points = self.robot, self.config.capsule_points
         model, cm = robot.wrapper.model, robot.wrapper.collision_model
@@ -318,10 +346,9 @@ class GrooveBackend:
                         distances += [ca.sqrt(ca.sumsqr(pa - pb) + 1e-12) - radii
                                       for pa in points_a]  # fmt: skip
             self._collision_pairs += 1
-        total = sum(ca.fmax(0, trigger - d) ** 2 for d in distances)
-        return total / (trigger - margin) ** 2
+        return ca.fmax(0, trigger - ca.vertcat(*distances)) / (trigger - margin)
 
-    def _make_solver(self, ca, theta, p_vec, objective):
+    def _make_solver(self, ca, theta, p_vec, objective, gauss_newton):
         cfg = self.config
         n_x, n_p = theta.numel(), p_vec.numel()
         if cfg.solver == "slsqp":
@@ -330,6 +357,13 @@ class GrooveBackend:
             )
             return _SLSQP(value_grad, cfg.max_iterations)
         nlp = {"x": theta, "p": p_vec, "f": objective}
+        hessian = {}
+        if cfg.hessian == "gauss-newton" and cfg.solver == "sqp":
+            lam_f, lam_g = ca.SX.sym("lam_f"), ca.SX.sym("lam_g", 0)
+            H = ca.densify(lam_f * gauss_newton)
+            names = (["x", "p", "lam_f", "lam_g"], ["hess_gamma_x_x"])
+            inputs = [theta, p_vec, lam_f, lam_g]
+            hessian["hess_lag"] = ca.Function("nlp_hess_l", inputs, [H], *names)
         if cfg.solver == "sqp":
             opts = {
                 "qpsol": "qrqp",
@@ -341,8 +375,10 @@ class GrooveBackend:
                 "print_iteration": False,
                 "print_status": False,
                 "error_on_fail": False,
-                "hessian_approximation": self.config.hessian,
+                **hessian,
             }  # fmt: skip
+            if cfg.hessian == "exact":  # indefinite away from the goals: regularise it
+                opts["convexify_strategy"] = "regularize"
             return _CasadiNLP(ca.nlpsol("groove_sqp", "sqpmethod", nlp, opts), n_x, n_p)
         opts = {
             "ipopt.print_level": 0,
@@ -351,7 +387,7 @@ class GrooveBackend:
             "ipopt.max_iter": cfg.max_iterations,
             "ipopt.warm_start_init_point": "yes",
             "error_on_fail": False,
-        }
+        }  # IPOPT: its exact Hessian, with its own inertia correction
         return _CasadiNLP(ca.nlpsol("groove_ipopt", "ipopt", nlp, opts), n_x, n_p)
 
     def reset(self) -> None:
