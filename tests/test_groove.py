@@ -149,3 +149,19 @@ def test_command_line_selects_the_backend(capsys) -> None:
     summary = json.loads(capsys.readouterr().out)
     assert summary["backend"] == "groove-ipopt-relaxedik" and summary["ticks"] == 51
     assert summary["qp_failures"] == 0
+
+
+def test_groove_shapes_are_named_data_per_term() -> None:
+    """Each term has its own loss shape; a shape with t ≠ 0 is refused (the NLP takes
+    each groove of a distance from its square)."""
+    from qp_bimanual.backends.groove import GrooveShapes
+
+    shapes = GrooveShapes(position=Groove(c=0.05, g=4))
+    assert shapes.position.g == 4 and shapes.orientation == Groove()
+    with pytest.raises(ConfigError, match="GrooveShapes.joint_jerk must be a Groove with t = 0"):
+        GrooveShapes(joint_jerk=Groove(t=0.1))
+    robot = load_robot("qpb-torso")
+    backend = GrooveBackend(robot, 0.01, GrooveConfig(shapes=shapes))  # builds with g = 4
+    assert (
+        backend.solve(SharedController(robot, ControllerConfig()).policy._task_set).status == "ok"
+    )

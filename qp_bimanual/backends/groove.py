@@ -7,7 +7,8 @@ nonlinear objective over the joint angles (SPEC section 8),
     groove(x; t, d, c, f, g) = −exp(−(x − t)^d / (2c²)) + f · (x − t)^g
 
 solved each tick from the previous solution (warm start). Terms χ_k and how each task
-compiles (weights: the paper's and RelaxedIK's bimanual values, :class:`GrooveWeights`):
+compiles (weights: the paper's and RelaxedIK's bimanual values, :class:`GrooveWeights`;
+each term's loss shape: :class:`GrooveShapes`):
 
 ==========================  ===========================================================
 task                        groove terms
@@ -28,9 +29,10 @@ FixedOffset                 χf1: each end effector at its proxy position (150 �
 SeekingPriority             (already in the pose weights: 2:1)
 Posture                     w ‖θ − q_ref‖² (plain quadratic, as in the QP)
 Regularization              (the joint-velocity term plays its part)
-SelfCollisionAvoidance      Σ_pairs v², v = max(0, trigger − d) / (trigger − margin) over
-                            capsule-point distances d (:mod:`.casadi_kinematics`), in a
-                            groove (1); *soft*: RelaxedIK has no hard collision constraint
+SelfCollisionAvoidance      Σ v², v = max(0, trigger − d) / (trigger − margin) over the
+                            pairs' primitive distances d (capsule points to capsules and
+                            exact boxes, :mod:`.casadi_kinematics`), in a groove (1);
+                            *soft*: RelaxedIK has no hard collision constraint
 JointPositionLimits         bounds
 JointVelocityLimits         bounds |θ − q₁| ≤ v_max·dt in the ``bounded`` variant; nothing
                             in ``relaxedik`` (upstream RelaxedIK: soft velocity only)
@@ -155,6 +157,34 @@ class GrooveWeights:
 
 
 @dataclass(frozen=True)
+class GrooveShapes:
+    """The loss shape (t, d, c, f, g) of each term. Defaults: SPEC section 8 and
+    RelaxedIK's, t 0, d 2, c 0.1, f 10, g 2, for every term; χ is in metres for
+    positions, radians (≈) for orientations, radians per tick for the joint terms and
+    dimensionless for self-collision. The NLP takes each groove of a distance from its
+    square, so every term must have t = 0."""
+
+    position: Groove = field(default_factory=Groove)
+    orientation: Groove = field(default_factory=Groove)
+    joint_velocity: Groove = field(default_factory=Groove)
+    joint_acceleration: Groove = field(default_factory=Groove)
+    joint_jerk: Groove = field(default_factory=Groove)
+    ee_velocity: Groove = field(default_factory=Groove)
+    fixed_offset_position: Groove = field(default_factory=Groove)  # χf1
+    fixed_offset_distance: Groove = field(default_factory=Groove)  # χf2
+    fixed_offset_orientation: Groove = field(default_factory=Groove)  # χf3
+    self_collision: Groove = field(default_factory=Groove)
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            shape = getattr(self, f.name)
+            if not isinstance(shape, Groove) or shape.t != 0.0:
+                raise ConfigError(
+                    f"GrooveShapes.{f.name} must be a Groove with t = 0, got {shape!r}"
+                )
+
+
+@dataclass(frozen=True)
 class GrooveConfig:
     """The groove backend's settings (validated on construction).
 
@@ -164,7 +194,7 @@ class GrooveConfig:
             ``relaxedik`` (velocity limits only as the soft velocity term, as upstream).
         max_iterations: the solver's iteration cap per tick (RelaxedIK caps SLSQP too).
         weights: term weights.
-        groove: the loss shape of every term (SPEC defaults t 0, d 2, c 0.1, f 10, g 2).
+        shapes: the loss shape of each term (:class:`GrooveShapes`).
         capsule_points: points sampled on each collision capsule's segment.
         hessian: the ``sqp`` solver's Hessian: ``gauss-newton`` (default; for each term
             w·G(‖r‖²), w·2G'(‖r‖²)·JᵀJ: positive semidefinite, so every QP step is a
@@ -177,7 +207,7 @@ class GrooveConfig:
     variant: str = "bounded"
     max_iterations: int = 10
     weights: GrooveWeights = field(default_factory=GrooveWeights)
-    groove: Groove = field(default_factory=Groove)
+    shapes: GrooveShapes = field(default_factory=GrooveShapes)
     capsule_points: int = 3
     hessian: str = "gauss-newton"
 
@@ -269,44 +299,45 @@ class GrooveBackend:
         n = robot.n_joints
         P = _Parameters(ca)
         q1, q2, q3 = P.add("q1", n), P.add("q2", n), P.add("q3", n)
-        groove = config.groove
+        shapes = config.shapes
 
-        # every term is w · G(‖r(θ)‖²): its weight symbol, its residual r and G (the
-        # groove, or the identity for the plain quadratic posture term)
-        terms: list[tuple[object, object, bool]] = []
+        # every term is w · G(‖r(θ)‖²): its weight symbol, its residual r and G (its
+        # groove, or None: the identity, for the plain quadratic posture term)
+        terms: list[tuple[object, object, Groove | None]] = []
 
-        def add(weight: str, residual, grooved: bool = True) -> None:
-            terms.append((P.add(weight, 1), residual, grooved))
+        def add(weight: str, residual, shape: Groove | None) -> None:
+            terms.append((P.add(weight, 1), residual, shape))
 
-        add("w_joint_velocity", theta - q1)
-        add("w_joint_acceleration", theta - 2 * q1 + q2)
-        add("w_joint_jerk", theta - 3 * q1 + 3 * q2 - q3)
+        add("w_joint_velocity", theta - q1, shapes.joint_velocity)
+        add("w_joint_acceleration", theta - 2 * q1 + q2, shapes.joint_acceleration)
+        add("w_joint_jerk", theta - 3 * q1 + 3 * q2 - q3, shapes.joint_jerk)
         ee = {side: kin.frame_pose(robot.ee_frame(side)) for side in SIDES}
         for side in SIDES:
             tag = side.label
             R, p = ee[side]
             p_goal, R_goal = P.add(f"{tag}_p_goal", 3), ca.reshape(P.add(f"{tag}_R_goal", 9), 3, 3)
-            add(f"{tag}_w_position", p - p_goal)
-            add(f"{tag}_w_orientation", ca.vec(R - R_goal) / math.sqrt(2.0))
-            add(f"{tag}_w_ee_velocity", p - P.add(f"{tag}_p_prev", 3))
+            add(f"{tag}_w_position", p - p_goal, shapes.position)
+            add(f"{tag}_w_orientation", ca.vec(R - R_goal) / math.sqrt(2.0), shapes.orientation)
+            add(f"{tag}_w_ee_velocity", p - P.add(f"{tag}_p_prev", 3), shapes.ee_velocity)
             p_proxy = P.add(f"{tag}_p_proxy", 3)
             R_proxy = ca.reshape(P.add(f"{tag}_R_proxy", 9), 3, 3)
-            add(f"{tag}_w_f1", p - p_proxy)
-            add(f"{tag}_w_f3", ca.vec(R - R_proxy) / math.sqrt(2.0))
+            add(f"{tag}_w_f1", p - p_proxy, shapes.fixed_offset_position)
+            add(f"{tag}_w_f3", ca.vec(R - R_proxy) / math.sqrt(2.0),
+                shapes.fixed_offset_orientation)  # fmt: skip
         gap = ee[Side.LEFT][1] - ee[Side.RIGHT][1]
         d_f = P.add("d_f", 1)
-        add("w_f2", ca.sqrt(ca.sumsqr(gap) + 1e-12) - d_f)
+        add("w_f2", ca.sqrt(ca.sumsqr(gap) + 1e-12) - d_f, shapes.fixed_offset_distance)
         q_ref = P.add("q_ref", n)
-        add("w_posture", theta - q_ref, grooved=False)
+        add("w_posture", theta - q_ref, None)
         self._collision_pairs = 0
         if robot.description.self_collision.pairs:
-            add("w_collision", self._collision_residual(kin, P))
+            add("w_collision", self._collision_residual(kin, P), shapes.self_collision)
         objective = 0
         gauss_newton = 0  # Σ w · 2 G'(s) JᵀJ, s = ‖r‖²: positive semidefinite
-        for weight, r, grooved in terms:
+        for weight, r, shape in terms:
             s2 = ca.sumsqr(r)
-            objective += weight * (groove.of_square(s2) if grooved else s2)
-            slope = groove.slope_of_square(s2) if grooved else 1.0
+            objective += weight * (shape.of_square(s2) if shape is not None else s2)
+            slope = shape.slope_of_square(s2) if shape is not None else 1.0
             J = ca.jacobian(r, theta)
             gauss_newton += weight * 2.0 * slope * ca.mtimes(J.T, J)
         self._P, self._theta = P, theta
@@ -546,5 +577,5 @@ class _SLSQP:
         return x, float(fg(x, params)[0]), bool(res.success)
 
 
-__all__ = ["SOLVERS", "VARIANTS", "Groove", "GrooveBackend", "GrooveConfig", "GrooveStats",
-           "GrooveWeights"]  # fmt: skip
+__all__ = ["HESSIANS", "SOLVERS", "VARIANTS", "Groove", "GrooveBackend", "GrooveConfig",
+           "GrooveShapes", "GrooveStats", "GrooveWeights"]  # fmt: skip
