@@ -315,8 +315,8 @@ def run_modes(
     fixed-offset variant is the QP's only). Returns ``{mode: {"on": {metric: value,
     ...}, "off": {...}, ["on_hard": {...} (fixed_offset, hard relative pose),]
     ["on_off_ratio": r,] "targets": {metric: {"limit", "unit", "value", "met"}}}, ...,
-    "meta": {"robot", "seed", "dt_s", "simulated_operator"}}``; metric names end in their
-    unit (``_mm``, ``_deg``)."""
+    "meta": {"robot", "seed", "dt_s", "simulated_operator", "backend"}}``; metric names end
+    in their unit (``_mm``, ``_deg``)."""
     unknown = set(modes or ()) - set(MODE_NAMES)
     if unknown:
         raise ConfigError(f"unknown experiments {sorted(unknown)}; known: {list(MODE_NAMES)}")

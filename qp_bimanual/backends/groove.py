@@ -25,7 +25,8 @@ EndEffectorVelocity         the end-effector velocity weight max(1, w) (self-han
                             1 → 2 over 1 s)
 FixedOffset                 χf1: each end effector at its proxy position (150 · α),
                             χf2: (‖p_l − p_r‖ − d_f) (1000 · α), χf3: each end
-                            effector's orientation in the proxy frame (200 · α)
+                            effector's orientation in the proxy frame (200 · α); a
+                            ``hard`` priority compiles the same (every term is soft)
 SeekingPriority             (already in the pose weights: 2:1)
 Posture                     w ‖θ − q_ref‖² (plain quadratic, as in the QP)
 Regularization              (the joint-velocity term plays its part)
