@@ -124,10 +124,6 @@ class SymbolicKinematics:
             f"joint {name!r} is {kind}"
         )
 
-    def joint_pose(self, joint: int) -> tuple[object, object]:
-        """(R, p) of joint ``joint``'s frame in the world."""
-        return self._oMi[joint]
-
     def frame_pose(self, frame: str) -> tuple[object, object]:
         """(R, p) of the named model frame in the world."""
         model = self.model

@@ -213,24 +213,15 @@ class GrooveConfig:
     hessian: str = "gauss-newton"
 
     def __post_init__(self) -> None:
-        if self.solver not in SOLVERS:
-            raise ConfigError(f"GrooveConfig.solver must be one of {SOLVERS}, got {self.solver!r}")
-        if self.variant not in VARIANTS:
-            raise ConfigError(
-                f"GrooveConfig.variant must be one of {VARIANTS}, got {self.variant!r}"
-            )
-        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 1):
-            raise ConfigError(
-                f"GrooveConfig.max_iterations must be >= 1, got {self.max_iterations}"
-            )
-        if self.hessian not in HESSIANS:
-            raise ConfigError(
-                f"GrooveConfig.hessian must be one of {HESSIANS}, got {self.hessian!r}"
-            )
-        if not (isinstance(self.capsule_points, int) and self.capsule_points >= 1):
-            raise ConfigError(
-                f"GrooveConfig.capsule_points must be >= 1, got {self.capsule_points}"
-            )
+        for name, choices in (("solver", SOLVERS), ("variant", VARIANTS), ("hessian", HESSIANS)):
+            if getattr(self, name) not in choices:
+                raise ConfigError(
+                    f"GrooveConfig.{name} must be one of {choices}, got {getattr(self, name)!r}"
+                )
+        for name in ("max_iterations", "capsule_points"):
+            value = getattr(self, name)
+            if not (isinstance(value, int) and value >= 1):
+                raise ConfigError(f"GrooveConfig.{name} must be an integer >= 1, got {value!r}")
 
     @property
     def label(self) -> str:

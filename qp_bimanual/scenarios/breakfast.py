@@ -121,6 +121,9 @@ CUP_POUR_POSE = {Side.LEFT: (0.46, 0.13, 1.04), Side.RIGHT: (0.46, -0.13, 1.00)}
 ASIDE = (0.56, -0.06, 0.96)  # [m] where the right hand puts a lid down
 
 PALM_GAP = 0.015  # [m] palm centre outside an object's side when gripping it
+# [m] the right palm gripping the bowl's rim (one-handed): outside its right side, 1 cm
+# below the rim
+BOWL_RIM_GRIP = np.array([0.0, -(0.5 * BOWL_SIZE[1] + PALM_GAP), 0.5 * BOWL_SIZE[2] - 0.01])
 LID_REACH = np.array([0.0, -0.07, 0.0])  # [m, world] right palm centre from the lid
 CONTACT_DISTANCE = 0.07  # [m] the operator's hand distance when the hands meet on an egg
 PLATE_CONTACT_DISTANCE = 0.08  # [m] ... and on a plate (as plates)
@@ -423,7 +426,7 @@ class Breakfast(Scenario):
         target = np.array([*BOWL_TARGET, centre[2]])
         lift = np.array([0.0, 0.0, LIFT])
         if self.one_armed:
-            rim = centre + [0.0, -(0.5 * BOWL_SIZE[1] + PALM_GAP), 0.5 * BOWL_SIZE[2] - 0.01]
+            rim = centre + BOWL_RIM_GRIP
             self.hands_to({Side.RIGHT: rim + [0.0, 0.0, 0.06]}, label="right_hand_seeking",
                           kind="seek", speed="reach", pause=0.1)  # fmt: skip
             self.hands_to({Side.RIGHT: rim}, kind="reach_object", pause=0.25)
@@ -610,7 +613,7 @@ class Breakfast(Scenario):
 
     def _grip_rim(self, T_ee: np.ndarray) -> None:
         bowl = self.items["bowl"]
-        rim = bowl.box.centre + [0.0, -(0.5 * BOWL_SIZE[1] + PALM_GAP), 0.5 * BOWL_SIZE[2] - 0.01]
+        rim = bowl.box.centre + BOWL_RIM_GRIP
         miss = float(np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - rim))
         if miss <= GRIP_TOL:
             bowl.holder, bowl.max_tilt = Side.RIGHT, 0.0
