@@ -384,68 +384,85 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from qp_bimanual.classifier.dataset import load_sequences, split_by_operator
+    from qp_bimanual.classifier.augment import AugmentConfig, augment_sequences
+    from qp_bimanual.classifier.dataset import (
+        files_with_operators,
+        sequence_from_trajectory,
+        split_by_operator,
+    )
     from qp_bimanual.classifier.evaluate import evaluate_sequences
     from qp_bimanual.classifier.train import TrainConfig, train
     from qp_bimanual.features import FeatureConfig
+    from qp_bimanual.input.trajectory_file import read_trajectory
 
-    feature_config = FeatureConfig(args.dominant)
-    sequences = load_sequences(args.data, args.rate, feature_config)
+    feature_config = FeatureConfig(args.dominant, feature_set=args.features)
+    augment = AugmentConfig(copies=args.augment)
+    trajectories = {
+        str(path): (read_trajectory(path), operator)
+        for path, operator in files_with_operators(args.data)
+    }
+    sequences = [
+        sequence_from_trajectory(traj, op, args.rate, feature_config, name)
+        for name, (traj, op) in trajectories.items()
+    ]
     train_set, validation, test = split_by_operator(
         sequences, args.validation_fraction, args.test_fraction, seed=args.seed
     )
-    config = TrainConfig(epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=args.rate)
+    if augment.copies:
+        train_set = train_set + augment_sequences(
+            train_set,
+            {name: traj for name, (traj, _) in trajectories.items()},
+            augment,
+            args.rate,
+            feature_config,
+            args.seed,
+        )
+    config = TrainConfig(
+        epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=args.rate, threads=args.threads
+    )
     print(
         f"training on {len(train_set)} recordings ({len({s.operator for s in train_set})} "
-        f"operators), validating on {len({s.operator for s in validation})} operators, "
-        f"testing on {len({s.operator for s in test})} held-out operators",
+        f"operators, {augment.copies} augmented copies each), validating on "
+        f"{len({s.operator for s in validation})} operators, testing on "
+        f"{len({s.operator for s in test})} held-out operators ({args.features} features)",
         file=sys.stderr,
     )
     checkpoint = train(train_set, validation, config, feature_config, progress=True)
+    metrics = dict(checkpoint.metrics, augmentation=dataclasses.asdict(augment))
+    metrics["data"] = [str(p) for p in args.data]
     if test:
-        metrics = dict(checkpoint.metrics)
         metrics["test"] = evaluate_sequences(checkpoint, test)
         metrics["test_operators"] = sorted({s.operator for s in test})
-        checkpoint = dataclasses.replace(checkpoint, metrics=metrics)
+    checkpoint = dataclasses.replace(checkpoint, metrics=metrics)
     path = checkpoint.save(args.out)
     scores = checkpoint.metrics.get("test") or checkpoint.metrics["validation"]
     print(
         f"model written to {path}: core accuracy {scores['core_accuracy']:.3f}, macro-F1 "
-        f"{scores['macro_f1']:.3f} on {'held-out test' if test else 'validation'} operators"
+        f"{scores['macro_f1']:.3f} on {'held-out test' if test else 'validation'} operators "
+        f"(calibration temperature {checkpoint.temperature:.3f})"
     )
     return 0
 
 
 def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
-    import numpy as np
-
+    from qp_bimanual.classifier import evaluate as ev
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
-    from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.classifier.evaluate import CHANGE_MARGIN, decide, evaluate_sequences
+    from qp_bimanual.classifier.dataset import files_with_operators, load_sequences
+    from qp_bimanual.input.trajectory_file import read_trajectory
 
     checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
     sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config)
-    metrics = evaluate_sequences(checkpoint, sequences, args.switch_margin)
+    metrics = ev.evaluate_recordings(checkpoint, sequences, args.switch_margin, args.by_file)
     metrics["model"] = str(args.model or DEFAULT_MODEL)
+    if args.sweep:
+        files = files_with_operators(args.paths)
+        trajectories = [read_trajectory(path) for path, _ in files]
+        operators = [operator for _, operator in files]
+        metrics["sweep"] = ev.evaluate_sweep(
+            checkpoint, trajectories, operators, args.switch_margin
+        )
     if args.plots:
-        from qp_bimanual.classifier.plots import plot_confusion, plot_timeline
-
-        out = Path(args.plots)
-        out.mkdir(parents=True, exist_ok=True)
-        written = [
-            str(plot_confusion(metrics["confusion"], out / "confusion.png", "all samples")),
-            str(
-                plot_confusion(
-                    metrics["core_confusion"],
-                    out / "core_confusion.png",
-                    f"core samples (> {CHANGE_MARGIN:g} s from a label change)",
-                )
-            ),
-        ]
-        for k, sequence in enumerate(sequences[: args.timelines]):
-            decisions = np.asarray(decide(checkpoint, sequence, args.switch_margin))
-            written.append(str(plot_timeline(sequence, decisions, out / f"timeline_{k}.png")))
-        metrics["plots"] = written
+        metrics["plots"] = _evaluation_plots(args, checkpoint, sequences, metrics)
     text = json.dumps(metrics, indent=2)
     if args.json == "-":
         print(text)
@@ -457,9 +474,33 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
         f"{metrics['recordings']} recordings, {metrics['minutes']:.1f} min: frame accuracy "
         f"{metrics['frame_accuracy']:.3f}, core accuracy {metrics['core_accuracy']:.3f}, "
         f"macro-F1 {metrics['macro_f1']:.3f}, onset latency median {latency['median']:.0f} ms "
-        f"(p90 {latency['p90']:.0f}), false switches {metrics['false_switches_per_min']:.2f}/min"
+        f"(p90 {latency['p90']:.0f}), false switches {metrics['false_switches_per_min']:.2f}/min, "
+        f"ECE {metrics['calibration']['ece']:.3f}"
     )
+    if args.by_file:
+        print("\n" + ev.by_file_table(metrics["by_file"]))
+    if args.sweep:
+        print("\n" + ev.sweep_table(metrics["sweep"]))
     return 0
+
+
+def _evaluation_plots(args: argparse.Namespace, checkpoint, sequences, metrics: dict) -> list[str]:
+    """``--plots DIR``: confusion matrices, reliability diagram and timelines (paths)."""
+    from qp_bimanual.classifier.evaluate import CHANGE_MARGIN, decide
+    from qp_bimanual.classifier.plots import plot_confusion, plot_reliability, plot_timeline
+
+    out = Path(args.plots)
+    out.mkdir(parents=True, exist_ok=True)
+    core = f"core samples (> {CHANGE_MARGIN:g} s from a label change)"
+    written = [
+        plot_confusion(metrics["confusion"], out / "confusion.png", "all samples"),
+        plot_confusion(metrics["core_confusion"], out / "core_confusion.png", core),
+        plot_reliability(metrics["calibration"], out / "reliability.png", core),
+    ]
+    for k, sequence in enumerate(sequences[: args.timelines]):
+        decisions = decide(checkpoint, sequence, args.switch_margin)
+        written.append(plot_timeline(sequence, decisions, out / f"timeline_{k}.png"))
+    return [str(path) for path in written]
 
 
 def cmd_robots(args: argparse.Namespace) -> int:
@@ -606,6 +647,21 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seed", type=int, default=0)
     tr.add_argument("--dominant", choices=("right", "left"), default="right")
     tr.add_argument(
+        "--features",
+        choices=("invariant", "paper"),
+        default="invariant",
+        help="feature set: dimensionless invariant rows (default) or the paper's six",
+    )
+    tr.add_argument(
+        "--augment",
+        type=int,
+        default=1,
+        metavar="N",
+        help="augmented copies per training recording: position scale x0.5-2, tempo "
+        "x0.5-2, mirrored half the time (default 1; 0: none)",
+    )
+    tr.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    tr.add_argument(
         "--rate",
         type=float,
         default=100.0,
@@ -624,9 +680,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument(
         "--plots",
         metavar="DIR",
-        help="write confusion.png, core_confusion.png and timeline_*.png",
+        help="write confusion.png, core_confusion.png, reliability.png and timeline_*.png",
     )
     ev.add_argument("--timelines", type=int, default=2, help="recordings to plot (default 2)")
+    ev.add_argument(
+        "--by-file", action="store_true", help="per-recording table (JSON key 'by_file')"
+    )
+    ev.add_argument(
+        "--sweep",
+        action="store_true",
+        help="position x0.5-x2 and time x0.5-x2 invariance sweep (JSON key 'sweep')",
+    )
     _add_switch_margin(ev)
     ev.set_defaults(func=cmd_evaluate_classifier)
 

@@ -41,6 +41,7 @@ class TickDiagnostics:
         position_error_m / orientation_error_rad: (2,) end effector vs goal, after the
             step.
         action: the action label this tick used (given, or recognised by the classifier).
+        confidence: the classifier's calibrated probability of ``action`` (1 when given).
         mode: the engaged assistance mode key (``None``: mimicry).
         mode_blend: mode key -> blend factor α (modes with α > 0).
         arbitration_ok: self-handover NLP success this tick (``None``: it did not run).
@@ -58,6 +59,7 @@ class TickDiagnostics:
     position_error_m: np.ndarray
     orientation_error_rad: np.ndarray
     action: str = "null"
+    confidence: float = 1.0
     mode: str | None = None
     mode_blend: dict[str, float] | None = None
     arbitration_ok: bool | None = None

@@ -21,7 +21,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from qp_bimanual.actions import NULL_LABEL
+from qp_bimanual.actions import LABEL_INDEX, NULL_LABEL
 from qp_bimanual.backends.groove import GrooveBackend, GrooveConfig
 from qp_bimanual.backends.qp import PlacoQPBackend
 from qp_bimanual.classifier.online import ActionClassifier
@@ -230,12 +230,17 @@ class SharedController:
             self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
         t_retarget = clock()
 
+        confidence = 1.0
         if action is None:
-            action = NULL_LABEL if self.classifier is None else self.classifier.update(frame)[0]
+            if self.classifier is None:
+                action = NULL_LABEL
+            else:
+                action, voted = self.classifier.update(frame)
+                confidence = float(voted[LABEL_INDEX[action]])
         t_classify = clock()
 
         decision = self.policy.step(
-            action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt
+            action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt, confidence
         )
         t_policy = clock()
 
@@ -302,6 +307,7 @@ class SharedController:
             position_error_m=position_error,
             orientation_error_rad=orientation_error,
             action=action,
+            confidence=confidence,
             mode=decision.mode,
             mode_blend=decision.blend,
             arbitration_ok=None if arbitration is None else arbitration.success,

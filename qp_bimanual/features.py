@@ -23,7 +23,7 @@ same rows (tested).
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, fields
 
 import numpy as np
 
@@ -44,31 +44,106 @@ FEATURE_UNITS: tuple[str, ...] = ("m", "m/s", "m/s", "rad/s", "m/s", "rad/s")
 N_FEATURES = len(FEATURE_NAMES)
 
 
+FEATURE_SETS: tuple[str, ...] = ("paper", "invariant")
+
+INVARIANT_FEATURE_NAMES: tuple[str, ...] = (
+    "log_distance_long",
+    "log_distance_short",
+    "closing_share",
+    "log_speed_dominant",
+    "log_speed_nondominant",
+    "log_slow_speed_dominant",
+    "log_slow_speed_nondominant",
+    "speed_share",
+    "velocity_incoherence",
+    "log_angular_speed_dominant",
+    "log_angular_speed_nondominant",
+    "angular_incoherence",
+)
+
+
 @dataclass(frozen=True)
 class FeatureConfig:
-    """Which hand is dominant (``"right"`` by default; the operator's handedness)."""
+    """Which features the classifier sees, and the operator's handedness.
+
+    Attributes:
+        dominant: ``"right"`` (default) or ``"left"``: the hand called d below.
+        feature_set: ``"paper"``, the six SPEC section 3 rows (:class:`FeatureStream`), or
+            ``"invariant"``, the dimensionless rows of :class:`InvariantFeatureStream`.
+        filter_time: τ_f of the fast velocity low-pass (two cascaded first-order
+            stages) [s]; physiological tremor (8–12 Hz) is attenuated ≈ 5× by it.
+        slow_filter_time: τ_s of the slow velocity low-pass [s] (tremor ≈ 60×).
+        distance_time: τ of the short running mean of the hand distance [s].
+        scale_time: τ of the running operator scales (hand distance, speed, angular
+            speed) [s].
+        prior_time: weight of the prior scales, as seconds of data [s].
+        prior_speed: prior speed scale S_v [m/s].
+        prior_angular_speed: prior angular-speed scale S_ω [rad/s].
+        floor: κ, the floor of every speed ratio, as a fraction of its scale (keeps the
+            logarithm of a still hand finite and scale-free).
+    """
 
     dominant: str = "right"
+    feature_set: str = "paper"
+    filter_time: float = 0.03  # [s]
+    slow_filter_time: float = 0.12  # [s]
+    distance_time: float = 2.0  # [s]
+    scale_time: float = 20.0  # [s]
+    prior_time: float = 1.0  # [s]
+    prior_speed: float = 0.2  # [m/s]
+    prior_angular_speed: float = 0.6  # [rad/s]
+    floor: float = 0.05  # [-]
 
     def __post_init__(self) -> None:
         if self.dominant not in ("left", "right"):
             raise ConfigError(
                 f"FeatureConfig.dominant must be 'left' or 'right', got {self.dominant!r}"
             )
+        if self.feature_set not in FEATURE_SETS:
+            raise ConfigError(
+                f"FeatureConfig.feature_set must be one of {FEATURE_SETS}, got {self.feature_set!r}"
+            )
+        for f in fields(self)[2:]:
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ConfigError(f"FeatureConfig.{f.name} must be a number, got {value!r}")
+            if not (math.isfinite(value) and value > 0):
+                raise ConfigError(f"FeatureConfig.{f.name} must be > 0, got {value!r}")
 
     @property
     def dominant_side(self) -> Side:
         return Side.RIGHT if self.dominant == "right" else Side.LEFT
 
-    def to_dict(self) -> dict[str, str]:
-        return {"dominant": self.dominant}
+    @property
+    def names(self) -> tuple[str, ...]:
+        """Names of the feature columns, in order."""
+        return FEATURE_NAMES if self.feature_set == "paper" else INVARIANT_FEATURE_NAMES
+
+    @property
+    def n_features(self) -> int:
+        return len(self.names)
+
+    def to_dict(self) -> dict[str, object]:
+        if self.feature_set == "paper":  # the only fields the paper set uses
+            return {"dominant": self.dominant, "feature_set": "paper"}
+        return asdict(self)
 
     @classmethod
     def from_dict(cls, data: dict) -> FeatureConfig:
-        unknown = set(data) - {"dominant"}
+        """Inverse of :meth:`to_dict`; ``{"dominant": ...}`` alone (model files before
+        the invariant set) is the paper set."""
+        if not isinstance(data, dict):
+            raise ConfigError(f"FeatureConfig: expected a mapping, got {data!r}")
+        unknown = set(data) - {f.name for f in fields(cls)}
         if unknown:
             raise ConfigError(f"FeatureConfig: unknown fields {sorted(unknown)}")
         return cls(**data)
+
+    def stream(self) -> FeatureStream | InvariantFeatureStream:
+        """A fresh per-sample stream of this feature set."""
+        if self.feature_set == "paper":
+            return FeatureStream(self)
+        return InvariantFeatureStream(self)
 
 
 def compute_features(
@@ -182,6 +257,169 @@ class FeatureStream:
         return self._row.copy()
 
 
+class InvariantFeatureStream:
+    """Dimensionless features of the two hands, invariant by construction to the
+    operator's scale and robust to tremor (the ``"invariant"`` feature set).
+
+    Why: a model on the six raw SPEC rows learns the hand separations and speeds of its
+    training people (0.17–0.27 m of work distance, 0.3–0.8 m/s of work speed) and fails on
+    a person who works 0.4 m apart at 0.1 m/s, and raw per-sample speeds of a still hand
+    are dominated by tremor (1 mm RMS at 10 Hz reads as ≈ 0.09 m/s). So, per sample at
+    time t (Δt since the previous one; d the dominant, n the other hand):
+
+    * velocities v = Δp / Δt and world angular velocities ω = log(q_t q_{t−1}⁻¹) / Δt,
+      low-passed by two cascaded first-order stages (τ_f: u, w; τ_s: U);
+    * running operator scales, estimated online: the hand distance D_long (τ =
+      ``scale_time``) and D_short (τ = ``distance_time``), the speed scale S_v = running
+      mean of max(‖u_d‖, ‖u_n‖) and S_ω likewise. A running mean starts as the mean of
+      all data so far plus ``prior_time`` seconds of the prior, then forgets with its τ:
+      x̄ ← x̄ + Δt / min(τ, prior_time + elapsed) · (x − x̄);
+    * rows (κ = ``floor``):
+
+      ==========================  ==========================================  ============
+      log_distance_long           log(‖p_d − p_n‖ / D_long)                   separation
+      log_distance_short          log(‖p_d − p_n‖ / D_short)                  its change
+      closing_share               ê · (u_d − u_n) / (‖u_d‖ + ‖u_n‖ + κ S_v)  ∈ (−1, 1)
+      log_speed_{d,n}             log(‖u‖ / S_v + κ)
+      log_slow_speed_{d,n}        log(‖U‖ / S_v + κ)
+      speed_share                 (‖U_d‖ − ‖U_n‖) / (‖U_d‖ + ‖U_n‖ + κ S_v)  ∈ (−1, 1)
+      velocity_incoherence        ‖u_d − u_n‖ / (‖u_d‖ + ‖u_n‖ + κ S_v)      0: rigid
+      log_angular_speed_{d,n}     log(‖w‖ / S_ω + κ)
+      angular_incoherence         ‖w_d − w_n‖ / (‖w_d‖ + ‖w_n‖ + κ S_ω)
+      ==========================  ==========================================  ============
+
+      with ê = (p_d − p_n) / ‖p_d − p_n‖ (closing_share > 0: the hands separate).
+
+    Scaling every position by k scales distances, speeds and their running scales alike,
+    so after the priors are forgotten every row is unchanged; a change of tempo changes
+    only the filters' view of the motion, which the training augmentation covers. The
+    paper's six rows stay available as the ``"paper"`` set. Invalid samples and samples
+    whose time does not advance return the previous row.
+    """
+
+    def __init__(self, config: FeatureConfig | None = None) -> None:
+        self.config = config or FeatureConfig(feature_set="invariant")
+        self._d = int(self.config.dominant_side)
+        self._o = 1 - self._d
+        self.reset()
+
+    def reset(self) -> None:
+        n = len(INVARIANT_FEATURE_NAMES)
+        self._row = np.zeros(n)
+        self._prev: tuple[float, list, list] | None = None  # t, p (2×3), q (2×4)
+        self._t_first = 0.0
+        zero = [0.0, 0.0, 0.0]
+        # per hand: fast stage 1, fast (u), slow stage 1, slow (U), angular 1, angular (w)
+        self._filters = [[list(zero) for _ in range(6)] for _ in range(2)]
+        self._d_long = self._d_short = 0.0
+        self._s_v = self.config.prior_speed
+        self._s_w = self.config.prior_angular_speed
+
+    @property
+    def row(self) -> np.ndarray:
+        return self._row
+
+    def update(self, frame: HandFrame) -> np.ndarray:
+        """Row (12,) at ``frame`` (a copy; the previous row for an invalid sample)."""
+        if not frame.all_valid:
+            return self._row.copy()
+        return self.update_arrays(frame.t, frame.position, frame.quaternion)
+
+    def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+        """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
+        (2, 4) unit quaternions."""
+        c = self.config
+        p = position.tolist()
+        q = quaternion.tolist()
+        d, o = self._d, self._o
+        distance = max(math.dist(p[d], p[o]), 1e-9)
+        prev = self._prev
+        if prev is None:
+            self._t_first = t
+            self._d_long = self._d_short = distance
+            self._prev = (t, p, q)
+            self._row = self._rows(distance, p)
+            return self._row.copy()
+        t0, p0, q0 = prev
+        dt = t - t0
+        if not dt > 0.0:
+            return self._row.copy()
+        self._prev = (t, p, q)
+        a_fast = 1.0 - math.exp(-dt / c.filter_time)
+        a_slow = 1.0 - math.exp(-dt / c.slow_filter_time)
+        for side in (d, o):
+            f = self._filters[side]
+            v = [(b - a) / dt for a, b in zip(p0[side], p[side])]
+            w = [x / dt for x in _world_rotvec(q0[side], q[side])]
+            for stage, (x, a) in enumerate(((v, a_fast), (v, a_slow), (w, a_fast))):
+                s1, s2 = f[2 * stage], f[2 * stage + 1]
+                for i in range(3):
+                    s1[i] += a * (x[i] - s1[i])
+                    s2[i] += a * (s1[i] - s2[i])
+        elapsed = t - self._t_first
+        a_scale = min(1.0, dt / min(c.scale_time, c.prior_time + elapsed))
+        a_short = min(1.0, dt / min(c.distance_time, dt + elapsed))
+        self._d_long += a_scale * (distance - self._d_long)
+        self._d_short += a_short * (distance - self._d_short)
+        fd, fo = self._filters[d], self._filters[o]
+        self._s_v += a_scale * (max(_norm(fd[1]), _norm(fo[1])) - self._s_v)
+        self._s_w += a_scale * (max(_norm(fd[5]), _norm(fo[5])) - self._s_w)
+        self._row = self._rows(distance, p)
+        return self._row.copy()
+
+    def _rows(self, distance: float, p: list) -> np.ndarray:
+        kappa = self.config.floor
+        d, o = self._d, self._o
+        fd, fo = self._filters[d], self._filters[o]
+        s_v = max(self._s_v, 1e-6)
+        s_w = max(self._s_w, 1e-6)
+        u_d, u_o, w_d, w_o = fd[1], fo[1], fd[5], fo[5]
+        su_d, su_o = _norm(u_d), _norm(u_o)
+        sU_d, sU_o = _norm(fd[3]), _norm(fo[3])
+        sw_d, sw_o = _norm(w_d), _norm(w_o)
+        e = [(a - b) / distance for a, b in zip(p[d], p[o])]
+        rel = [a - b for a, b in zip(u_d, u_o)]
+        speed_sum = su_d + su_o + kappa * s_v
+        return np.array(
+            [
+                math.log(distance / self._d_long),
+                math.log(distance / self._d_short),
+                sum(a * b for a, b in zip(e, rel)) / speed_sum,
+                math.log(su_d / s_v + kappa),
+                math.log(su_o / s_v + kappa),
+                math.log(sU_d / s_v + kappa),
+                math.log(sU_o / s_v + kappa),
+                (sU_d - sU_o) / (sU_d + sU_o + kappa * s_v),
+                _norm(rel) / speed_sum,
+                math.log(sw_d / s_w + kappa),
+                math.log(sw_o / s_w + kappa),
+                math.dist(w_d, w_o) / (sw_d + sw_o + kappa * s_w),
+            ]
+        )
+
+
+def _norm(v: list[float]) -> float:
+    return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+
+
+def _world_rotvec(a: list[float], b: list[float]) -> list[float]:
+    """log(b ⊗ a⁻¹): the world-frame rotation vector [rad] taking orientation a to b
+    (unit quaternions x, y, z, w), the short way round."""
+    ax, ay, az, aw = -a[0], -a[1], -a[2], a[3]
+    bx, by, bz, bw = b
+    x = bw * ax + bx * aw + by * az - bz * ay
+    y = bw * ay - bx * az + by * aw + bz * ax
+    z = bw * az + bx * ay - by * ax + bz * aw
+    w = bw * aw - bx * ax - by * ay - bz * az
+    if w < 0.0:
+        x, y, z, w = -x, -y, -z, -w
+    norm = math.sqrt(x * x + y * y + z * z)
+    if norm < 1e-12:
+        return [2.0 * x, 2.0 * y, 2.0 * z]
+    k = 2.0 * math.atan2(norm, w) / norm
+    return [k * x, k * y, k * z]
+
+
 MAX_CLOCK_GAP = 0.25  # [s] a longer gap between valid samples re-anchors the clock
 
 
@@ -204,7 +442,8 @@ class ClockedFeatureStream:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(f"ClockedFeatureStream: rate_hz must be > 0, got {rate_hz!r}")
         self.period = 1.0 / rate_hz  # [s]
-        self.features = FeatureStream(config)
+        self.config = config or FeatureConfig()
+        self.features = self.config.stream()
         self.reset()
 
     def reset(self) -> None:
@@ -269,7 +508,8 @@ def clocked_features(
                 ticks.append(tk)
                 rows.append(row)
         sample_tick[i] = len(ticks) - 1
-    table = np.array(rows) if rows else np.zeros((0, N_FEATURES))
+    width = (config or FeatureConfig()).n_features
+    table = np.array(rows) if rows else np.zeros((0, width))
     return np.array(ticks), table, sample_tick
 
 

@@ -28,6 +28,16 @@ pose) engage fast and release gradually (:func:`~qp_bimanual.tasks.base.blend_we
 Latched quantities (fixed-offset
 transform, hold pose) are captured at activation from the current end-effector poses,
 so a newly engaged task starts with zero error.
+
+Confidence gating (:class:`ConfidenceGate`): with a classifier in the loop the policy
+also gets the calibrated probability p of the recognised action. A mode engages only
+once p ≥ ``engage`` and stays engaged while p ≥ ``release`` (below it: plain mimicry),
+and its ramp moves toward the level ℓ(p) = clip((p − release) / (full − release), 0, 1)
+instead of 1, so an uncertain recognition only half-applies its mode. A wrong
+engagement of a dominant task (a hold on a hand that is in fact moving, a rigid offset
+on hands that are not carrying) costs tracking error for as long as it lasts; a missed
+one costs only the assistance, the robot then mimics as unassisted. Given actions
+(oracle labels, scripted ``action=``) have p = 1.
 """
 
 from __future__ import annotations
@@ -106,6 +116,41 @@ class AssistanceFlags:
 
 
 @dataclass(frozen=True)
+class ConfidenceGate:
+    """When a recognised action may engage its mode (module docstring).
+
+    Attributes:
+        engage: p at or above which a mode engages [-].
+        release: p below which an engaged mode releases (≤ ``engage``: hysteresis) [-].
+        full: p from which the mode's weight is complete (> ``release``) [-].
+    ``ConfidenceGate.off()`` (all zero but ``full``) engages on every recognition at
+    full weight, as before gating existed.
+    """
+
+    engage: float = 0.6
+    release: float = 0.5
+    full: float = 0.8
+
+    def __post_init__(self) -> None:
+        values = (self.release, self.engage, self.full)
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in values):
+            raise ConfigError(f"ConfidenceGate: thresholds must be numbers, got {values}")
+        if not (0.0 <= self.release <= self.engage <= 1.0 and self.release < self.full <= 1.0):
+            raise ConfigError(
+                "ConfidenceGate needs 0 <= release <= engage <= 1 and release < full <= 1, "
+                f"got release={self.release}, engage={self.engage}, full={self.full}"
+            )
+
+    @classmethod
+    def off(cls) -> ConfidenceGate:
+        return cls(engage=0.0, release=0.0, full=1e-9)
+
+    def level(self, p: float) -> float:
+        """ℓ(p): the fraction of the mode's weight at confidence p."""
+        return min(1.0, max(0.0, (p - self.release) / (self.full - self.release)))
+
+
+@dataclass(frozen=True)
 class AssistanceConfig:
     """Parameters of the assistance modes (validated on construction).
 
@@ -120,6 +165,7 @@ class AssistanceConfig:
         hold_weight: hold-still pose weight  # [cost] / [m]², [rad]²
         seeking_ratio: seeking-hand / other-hand pose weight (SPEC 6.4: 2)
         self_handover: the self-handover mode's settings.
+        confidence: when a recognised action may engage its mode.
     """
 
     enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
@@ -130,6 +176,7 @@ class AssistanceConfig:
     hold_weight: float = 50.0
     seeking_ratio: float = 2.0
     self_handover: SelfHandoverSettings = field(default_factory=SelfHandoverSettings)
+    confidence: ConfidenceGate = field(default_factory=ConfidenceGate)
 
     def __post_init__(self) -> None:
         _check_nonnegative(
@@ -294,17 +341,23 @@ class AssistancePolicy:
         T_world_ee: np.ndarray,
         hand_distance: float,
         dt: float,
+        confidence: float = 1.0,
     ) -> PolicyOutput:
         """The task set of one tick.
 
         Args:
             action: the recognised action label (SPEC section 2).
+            confidence: its calibrated probability p (1: a given action); gates the
+                mode and scales its weight (:class:`ConfidenceGate`).
             T_world_goal: (2, 4, 4) relative-mapped goals from the retargeter.
             T_world_ee: (2, 4, 4) current end-effector poses.
             hand_distance: operator hand distance d_t in robot units [m].
             dt: tick [s] (advances the blends).
         """
         mode = self.mode_of(action)
+        gate = self.config.confidence
+        if mode is not None and confidence < (gate.release if mode == self.mode else gate.engage):
+            mode = None  # not sure enough: plain mimicry
         if mode is None and self._idle:  # plain mimicry, every mode fully off: targets only
             for side, pose in self.pose_tasks.items():
                 pose.T_world_target = T_world_goal[side]
@@ -317,9 +370,11 @@ class AssistancePolicy:
         rate = dt / switch_time if switch_time > 0 else 1.0
         ramp = self._ramp
         blend = self.blend
+        level = gate.level(confidence)
         for key in MODE_KEYS:
             a = ramp[key]
-            a = ramp[key] = min(a + rate, 1.0) if key == mode else max(a - rate, 0.0)
+            target = level if key == mode else 0.0
+            a = ramp[key] = min(a + rate, target) if a < target else max(a - rate, target)
             blend[key] = a * a * (3.0 - 2.0 * a)  # smoothstep: no velocity step at either end
 
         arbitration = None

@@ -16,7 +16,7 @@ from qp_bimanual.classifier.dataset import (
     split_by_operator,
     training_chunks,
 )
-from qp_bimanual.classifier.evaluate import _near_change, evaluate_sequences, sequence_events
+from qp_bimanual.classifier.evaluate import evaluate_sequences, near_change, sequence_events
 from qp_bimanual.classifier.train import TrainConfig, train
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.input import SimulatedOperatorSource
@@ -70,7 +70,7 @@ def test_event_metrics_on_a_hand_made_sequence() -> None:
     latencies, missed, false = sequence_events(t, truth, decision)
     assert latencies[0] == pytest.approx(0.30) and len(latencies) == 2  # onset, return to null
     assert missed == 1 and false == 2
-    near = _near_change(t, truth, 0.25)
+    near = near_change(t, truth, 0.25)
     assert near[100] and near[76] and not near[74] and not near[200]
 
 

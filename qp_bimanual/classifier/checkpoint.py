@@ -1,6 +1,12 @@
 """The model file: weights, normalisation statistics, labels, ω, feature and training
-configuration and evaluation metrics in one ``.npz`` (NumPy arrays plus a JSON header;
-no pickle, so loading a file never runs code).
+configuration, calibration and evaluation metrics in one ``.npz`` (NumPy arrays plus a
+JSON header; no pickle, so loading a file never runs code).
+
+Format 2 (this version writes it) is self-describing: the header's ``features`` block is
+the whole :class:`~qp_bimanual.features.FeatureConfig` (feature set, handedness, filter
+and scale constants) with the column names, and its ``normalisation`` block holds the
+mean and standard deviation of every named column. Format 1 files (the six SPEC rows,
+statistics as arrays) still load, as the ``paper`` feature set.
 """
 
 from __future__ import annotations
@@ -15,13 +21,14 @@ import numpy as np
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier.lstm import LSTMWeights
 from qp_bimanual.errors import ConfigError, ModelFileError
-from qp_bimanual.features import N_FEATURES, FeatureConfig
+from qp_bimanual.features import FeatureConfig
 
-CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/1"
+CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/2"
+FORMAT_1 = "qp-bimanual/action-lstm/1"  # six paper features, statistics as arrays
 # The model shipped with the package (trained on simulated operators; see the README).
 DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "action_lstm.npz"
 HIDDEN_SIZE = 30  # SPEC section 4
-_ARRAYS = ("w_ih", "w_hh", "b", "w_out", "b_out", "feature_mean", "feature_std")
+_WEIGHTS = ("w_ih", "w_hh", "b", "w_out", "b_out")
 
 
 @dataclass(frozen=True)
@@ -30,13 +37,17 @@ class ModelCheckpoint:
 
     Attributes:
         weights: the LSTM and head.
-        feature_mean / feature_std: (6,) normalisation statistics of the training
+        feature_mean / feature_std: (F,) normalisation statistics of the training
             features (x_normalised = (x − mean) / std).
         labels: class names in output order (SPEC section 2).
         window: ω, the vote window [model-clock steps].
         rate_hz: the model clock [Hz]: input at any rate is resampled onto it
             (:class:`~qp_bimanual.features.ClockedFeatureStream`).
-        feature_config: handedness of the features.
+        feature_config: the feature set, its constants and the handedness.
+        temperature: T of the temperature scaling fitted on validation data after
+            training (already folded into the head: ``w_out``, ``b_out`` are the trained
+            ones divided by T, so the per-step softmax is softmax(z / T)); recorded so
+            the file says how its probabilities were calibrated (1: uncalibrated).
         train_config: how it was trained (free-form, JSON-serialisable).
         metrics: its evaluation (free-form, JSON-serialisable).
     """
@@ -48,14 +59,16 @@ class ModelCheckpoint:
     window: int = 100
     rate_hz: float = 100.0
     feature_config: FeatureConfig = field(default_factory=FeatureConfig)
+    temperature: float = 1.0
     train_config: dict = field(default_factory=dict)
     metrics: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
-        if self.weights.n_features != N_FEATURES:
+        n_features = self.feature_config.n_features
+        if self.weights.n_features != n_features:
             raise ConfigError(
                 f"ModelCheckpoint: the LSTM takes {self.weights.n_features} features, "
-                f"the feature set has {N_FEATURES}"
+                f"the {self.feature_config.feature_set!r} feature set has {n_features}"
             )
         if tuple(self.labels) != ACTION_LABELS or self.weights.n_classes != len(ACTION_LABELS):
             raise ConfigError(
@@ -64,12 +77,14 @@ class ModelCheckpoint:
             )
         for name in ("feature_mean", "feature_std"):
             value = getattr(self, name)
-            if value.shape != (N_FEATURES,) or not np.isfinite(value).all():
-                raise ConfigError(f"ModelCheckpoint.{name} must be {N_FEATURES} finite values")
+            if value.shape != (n_features,) or not np.isfinite(value).all():
+                raise ConfigError(f"ModelCheckpoint.{name} must be {n_features} finite values")
         if not np.all(self.feature_std > 0):
             raise ConfigError("ModelCheckpoint.feature_std must be > 0")
         if not (isinstance(self.window, int) and self.window >= 1):
             raise ConfigError(f"ModelCheckpoint.window must be an integer >= 1, got {self.window}")
+        if not (np.isfinite(self.temperature) and self.temperature > 0):
+            raise ConfigError(f"ModelCheckpoint.temperature must be > 0, got {self.temperature}")
 
     def save(self, path: str | Path) -> Path:
         """Write the ``.npz`` (suffix added if missing); returns the path written."""
@@ -82,12 +97,16 @@ class ModelCheckpoint:
             "window": self.window,
             "rate_hz": self.rate_hz,
             "hidden_size": self.weights.hidden_size,
-            "feature_config": self.feature_config.to_dict(),
+            "features": {**self.feature_config.to_dict(), "names": list(self.feature_config.names)},
+            "normalisation": {
+                "mean": self.feature_mean.tolist(),
+                "std": self.feature_std.tolist(),
+            },
+            "calibration": {"temperature": self.temperature},
             "train_config": self.train_config,
             "metrics": self.metrics,
         }
-        arrays = {name: getattr(self.weights, name) for name in _ARRAYS[:5]}
-        arrays["feature_mean"], arrays["feature_std"] = self.feature_mean, self.feature_std
+        arrays = {name: getattr(self.weights, name) for name in _WEIGHTS}
         path.parent.mkdir(parents=True, exist_ok=True)
         np.savez(path, header=np.array(json.dumps(header)), **arrays)
         return path
@@ -104,31 +123,99 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
             contents = {name: data[name] for name in data.files}
     except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
         raise ModelFileError(path, f"not a readable .npz model file ({exc})") from exc
-    missing = [name for name in ("header", *_ARRAYS) if name not in contents]
-    if missing:
-        raise ModelFileError(path, f"not a qp-bimanual model: missing {missing}")
+    if "header" not in contents:
+        raise ModelFileError(path, "not a qp-bimanual model: missing ['header']")
     try:
         header = json.loads(str(contents["header"]))
     except json.JSONDecodeError as exc:
         raise ModelFileError(path, f"corrupt header ({exc})") from exc
-    if header.get("format") != CHECKPOINT_FORMAT:
+    if not isinstance(header, dict):
+        raise ModelFileError(path, f"corrupt header (a JSON object expected, got {header!r})")
+    fmt = header.get("format")
+    if fmt not in (CHECKPOINT_FORMAT, FORMAT_1):
         raise ModelFileError(
             path,
-            f"incompatible model format {header.get('format')!r}; this version reads "
-            f"{CHECKPOINT_FORMAT!r} (retrain with `qp-bimanual train`)",
+            f"incompatible model format {fmt!r}; this version reads {CHECKPOINT_FORMAT!r} "
+            f"and {FORMAT_1!r} (retrain with `qp-bimanual train`)",
         )
+    wanted = _WEIGHTS + (("feature_mean", "feature_std") if fmt == FORMAT_1 else ())
+    missing = [name for name in wanted if name not in contents]
+    if missing:
+        raise ModelFileError(path, f"not a qp-bimanual model: missing {missing}")
     try:
-        weights = LSTMWeights(**{k: contents[k].astype(float) for k in _ARRAYS[:5]})
+        weights = LSTMWeights(**{k: contents[k].astype(float) for k in _WEIGHTS})
+        if fmt == FORMAT_1:  # stated default: the six paper features, statistics as arrays
+            features = FeatureConfig.from_dict(header["feature_config"])
+            mean, std = contents["feature_mean"], contents["feature_std"]
+            temperature = 1.0
+        else:
+            features, mean, std = _features_block(header)
+            temperature = _temperature(header)
         return ModelCheckpoint(
             weights=weights,
-            feature_mean=contents["feature_mean"].astype(float),
-            feature_std=contents["feature_std"].astype(float),
+            feature_mean=np.asarray(mean, dtype=float),
+            feature_std=np.asarray(std, dtype=float),
             labels=tuple(header["labels"]),
-            window=int(header["window"]),
-            rate_hz=float(header["rate_hz"]),
-            feature_config=FeatureConfig.from_dict(header["feature_config"]),
+            window=_integer(header["window"], "window"),
+            rate_hz=_rate(header["rate_hz"]),
+            feature_config=features,
+            temperature=temperature,
             train_config=dict(header.get("train_config", {})),
             metrics=dict(header.get("metrics", {})),
         )
     except (ConfigError, KeyError, TypeError, ValueError) as exc:
         raise ModelFileError(path, f"incompatible model ({exc})") from exc
+
+
+MAX_WINDOW = 10_000  # [steps] a vote window beyond this is a corrupt file, not a model
+MAX_RATE_HZ = 10_000.0  # [Hz]
+
+
+def _integer(value: object, name: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_WINDOW:
+        raise ConfigError(f"{name} must be an integer in [1, {MAX_WINDOW}], got {value!r}")
+    return value
+
+
+def _rate(value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"rate_hz must be a number, got {value!r}")
+    if not 1.0 <= float(value) <= MAX_RATE_HZ:
+        raise ConfigError(f"rate_hz must be in [1, {MAX_RATE_HZ:g}] Hz, got {value!r}")
+    return float(value)
+
+
+def _features_block(header: dict) -> tuple[FeatureConfig, list, list]:
+    """The feature configuration and normalisation of a format-2 header, checked against
+    each other (same columns, same count, finite statistics)."""
+    block, norm = header.get("features"), header.get("normalisation")
+    if not isinstance(block, dict):
+        raise ConfigError("the header has no 'features' block (feature set and constants)")
+    if not isinstance(norm, dict) or not {"mean", "std"} <= set(norm):
+        raise ConfigError("the header has no 'normalisation' block with 'mean' and 'std'")
+    block = dict(block)
+    names = block.pop("names", None)
+    features = FeatureConfig.from_dict(block)
+    if names != list(features.names):
+        raise ConfigError(
+            f"the features block names {names} but the {features.feature_set!r} set has "
+            f"{list(features.names)}"
+        )
+    mean, std = norm["mean"], norm["std"]
+    for key, value in (("mean", mean), ("std", std)):
+        ok = isinstance(value, list) and len(value) == len(names)
+        if not ok or not all(_is_number(v) for v in value):
+            raise ConfigError(f"normalisation.{key} must be {len(names)} numbers, got {value!r}")
+    return features, mean, std
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool)
+
+
+def _temperature(header: dict) -> float:
+    block = header.get("calibration", {"temperature": 1.0})
+    value = block.get("temperature") if isinstance(block, dict) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"calibration.temperature must be a number, got {value!r}")
+    return float(value)

@@ -129,9 +129,25 @@ def _operators_from_manifest(folder: Path) -> dict[str, str]:
         return {}
     try:
         data = json.loads(manifest.read_text())
-        return {str(e["file"]): f"operator_{e['id']}" for e in data.get("operator_records", [])}
+        return {
+            str(e["file"]): f"{folder.name}/operator_{e['id']}"
+            for e in data.get("operator_records", [])
+        }
     except (json.JSONDecodeError, KeyError, TypeError) as exc:
         raise ConfigError(f"{manifest}: unreadable manifest ({exc})") from exc
+
+
+def files_with_operators(paths: Iterable[str | Path]) -> list[tuple[Path, str]]:
+    """(file, operator) of every recording in ``paths`` (:func:`trajectory_files`): the
+    operator from the folder's ``manifest.json`` when it lists the file, else the stem."""
+    out = []
+    manifests: dict[Path, dict[str, str]] = {}
+    for path in trajectory_files(paths):
+        folder = path.parent
+        if folder not in manifests:
+            manifests[folder] = _operators_from_manifest(folder)
+        out.append((path, manifests[folder].get(path.name, path.stem)))
+    return out
 
 
 def load_sequences(
@@ -141,19 +157,12 @@ def load_sequences(
 ) -> list[LabelledSequence]:
     """Read labelled recordings (files or folders) into feature sequences on the
     ``rate_hz`` model clock."""
-    sequences = []
-    manifests: dict[Path, dict[str, str]] = {}
-    for path in trajectory_files(paths):
-        folder = path.parent
-        if folder not in manifests:
-            manifests[folder] = _operators_from_manifest(folder)
-        operator = manifests[folder].get(path.name, path.stem)
-        sequences.append(
-            sequence_from_trajectory(
-                read_trajectory(path), operator, rate_hz, feature_config, str(path)
-            )
+    return [
+        sequence_from_trajectory(
+            read_trajectory(path), operator, rate_hz, feature_config, str(path)
         )
-    return sequences
+        for path, operator in files_with_operators(paths)
+    ]
 
 
 def split_by_operator(

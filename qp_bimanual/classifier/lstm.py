@@ -103,6 +103,22 @@ def lstm_sequence(weights: LSTMWeights, x: np.ndarray) -> np.ndarray:
     return out
 
 
+def lstm_hidden_sequence(weights: LSTMWeights, x: np.ndarray) -> np.ndarray:
+    """Hidden states h_t (N, H) of a normalised sequence x (N, F), the state starting at
+    zero (the head's logits are h_t W_outᵀ + b_out)."""
+    n = weights.hidden_size
+    h = np.zeros(n)
+    c = np.zeros(n)
+    out = np.empty((len(x), n))
+    inputs = x @ weights.w_ih.T + weights.b  # the input part of every step at once
+    for k in range(len(x)):
+        gates = inputs[k] + weights.w_hh @ h
+        if_ = _sigmoid(gates[: 2 * n])
+        c = if_[n:] * c + if_[:n] * np.tanh(gates[2 * n : 3 * n])
+        h = out[k] = _sigmoid(gates[3 * n :]) * np.tanh(c)
+    return out
+
+
 class VoteWindow:
     """Running plurality vote: :meth:`push` adds this step's probabilities and returns
     the mean of the last ``window`` (fewer at the start). A running sum (add the new,

@@ -1,4 +1,5 @@
-"""PNG plots of a classifier evaluation: confusion matrix and a decision timeline."""
+"""PNG plots of a classifier evaluation: confusion matrix, decision timeline and
+reliability diagram."""
 
 from __future__ import annotations
 
@@ -61,6 +62,45 @@ def plot_timeline(
     ax.set_xlabel("time [s]")
     ax.set_title(Path(sequence.name).name)
     ax.legend(loc="upper right")
+    fig.tight_layout()
+    path = Path(path)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return path
+
+
+def plot_reliability(calibration: dict, path: str | Path, title: str = "") -> Path:
+    """Reliability diagram of :func:`~qp_bimanual.classifier.evaluate.calibration_metrics`
+    output, as a PNG: accuracy per confidence bin (bars) against the bin's mean confidence
+    (dots) and the diagonal accuracy = confidence (perfect calibration); the samples per
+    bin as a histogram below; ECE in the title."""
+    plt = _pyplot()
+    bins = calibration["bins"]
+    lo = np.array([b["lo"] for b in bins])
+    width = np.array([b["hi"] - b["lo"] for b in bins])
+    count = np.array([b["count"] for b in bins])
+    filled = count > 0
+    accuracy = np.array([b["accuracy"] if b["count"] else 0.0 for b in bins])
+    confidence = np.array([b["confidence"] if b["count"] else np.nan for b in bins])
+    fig, (ax, ax_n) = plt.subplots(
+        2, 1, figsize=(6.0, 6.5), sharex=True, gridspec_kw={"height_ratios": [3, 1]}
+    )
+    ax.bar(lo[filled], accuracy[filled], width[filled], align="edge", color="tab:blue",
+           alpha=0.75, edgecolor="k", lw=0.5, label="accuracy")  # fmt: skip
+    ax.plot(confidence[filled], accuracy[filled], "o", color="tab:red", ms=4,
+            label="mean confidence")  # fmt: skip
+    ax.plot([0.0, 1.0], [0.0, 1.0], "--", color="gray", lw=1.0, label="perfect calibration")
+    ax.set_xlim(0.0, 1.0)
+    ax.set_ylim(0.0, 1.0)
+    ax.set_ylabel("accuracy")
+    ax.legend(loc="upper left", fontsize=8)
+    ece = calibration.get("ece", float("nan"))
+    ax.set_title(f"reliability (ECE {ece:.3f})" + (f"\n{title}" if title else ""), fontsize=10)
+    ax_n.bar(lo, count, width, align="edge", color="gray", edgecolor="k", lw=0.5)
+    if count.any():
+        ax_n.set_yscale("log")
+    ax_n.set_xlabel("confidence (voted probability of the decided class)")
+    ax_n.set_ylabel("samples")
     fig.tight_layout()
     path = Path(path)
     fig.savefig(path, dpi=110)

@@ -13,6 +13,7 @@ training).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import time
 from collections.abc import Sequence
@@ -29,11 +30,11 @@ from qp_bimanual.classifier.dataset import (
     require_labels,
     training_chunks,
 )
-from qp_bimanual.classifier.evaluate import evaluate_sequences
-from qp_bimanual.classifier.lstm import LSTMWeights
+from qp_bimanual.classifier.evaluate import CHANGE_MARGIN, evaluate_sequences, near_change
+from qp_bimanual.classifier.lstm import LSTMWeights, lstm_hidden_sequence, vote
 from qp_bimanual.deps import require
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.features import N_FEATURES, FeatureConfig
+from qp_bimanual.features import FeatureConfig
 
 LOSSES = ("mse", "ce")
 
@@ -99,13 +100,13 @@ class TrainConfig:
         return max(self.window, round(self.chunk_seconds * self.rate_hz))
 
 
-def _model(torch: object) -> object:
+def _model(torch: object, n_features: int) -> object:
     nn = torch.nn
 
     class ActionLSTM(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.lstm = nn.LSTM(N_FEATURES, HIDDEN_SIZE, batch_first=True)
+            self.lstm = nn.LSTM(n_features, HIDDEN_SIZE, batch_first=True)
             self.head = nn.Linear(HIDDEN_SIZE, len(ACTION_LABELS))
 
         def forward(self, x: object) -> object:
@@ -145,11 +146,18 @@ def train(
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
     require_labels(train_set, "training")
+    feature_config = feature_config or FeatureConfig()
+    n_features = feature_config.n_features
+    for s in (*train_set, *validation_set):
+        if s.features.shape[1] != n_features:
+            raise ConfigError(
+                f"{s.name}: {s.features.shape[1]} feature columns, the "
+                f"{feature_config.feature_set!r} set has {n_features}"
+            )
     mean, std = normalisation(train_set)
-    model = _model(torch)
+    model = _model(torch, n_features)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     lowest = config.final_learning_fraction * config.learning_rate
-    feature_config = feature_config or FeatureConfig()
     best: tuple[float, dict, dict] | None = None
     history = []
     epochs = range(config.epochs)
@@ -198,15 +206,75 @@ def train(
         if best is None or score > best[0]:
             best = (score, copy.deepcopy(model.state_dict()), metrics)
     model.load_state_dict(best[1])
+    checkpoint = _checkpoint(model, mean, std, config, feature_config, {})
+    temperature = fit_temperature(checkpoint, validation_set) if validation_set else 1.0
+    checkpoint = with_temperature(checkpoint, temperature)
     metrics = {
-        "validation": best[2],
+        "validation": evaluate_sequences(checkpoint, validation_set) if validation_set else {},
         "history": history,
         "train_seconds": time.perf_counter() - started,
         "train_recordings": len(train_set),
         "train_operators": sorted({s.operator for s in train_set}),
         "validation_operators": sorted({s.operator for s in validation_set}),
     }
-    return _checkpoint(model, mean, std, config, feature_config, metrics)
+    return dataclasses.replace(checkpoint, metrics=metrics)
+
+
+TEMPERATURE_BOUNDS = (0.2, 8.0)  # search range of the calibration temperature
+
+
+def with_temperature(checkpoint: ModelCheckpoint, temperature: float) -> ModelCheckpoint:
+    """The checkpoint with temperature T folded into its head (softmax(z / T) per step,
+    on top of any temperature it already had)."""
+    w = checkpoint.weights
+    weights = dataclasses.replace(w, w_out=w.w_out / temperature, b_out=w.b_out / temperature)
+    return dataclasses.replace(
+        checkpoint, weights=weights, temperature=checkpoint.temperature * temperature
+    )
+
+
+def fit_temperature(
+    checkpoint: ModelCheckpoint, sequences: Sequence[LabelledSequence], iterations: int = 40
+) -> float:
+    """Temperature scaling (Guo et al. 2017) of the *voted* probabilities: the T that
+    minimises the mean negative log-likelihood −log v̄_y(T) of the true class over the
+    labelled core ticks of ``sequences``, where v̄(T) is the plurality vote of
+    softmax(z_t / T). The LSTM states do not depend on T, so the logits z_t are computed
+    once; T by golden-section search on log T within :data:`TEMPERATURE_BOUNDS`."""
+    w = checkpoint.weights
+    logits, labels = [], []
+    for s in sequences:
+        x = (s.features - checkpoint.feature_mean) / checkpoint.feature_std
+        h = lstm_hidden_sequence(w, x)
+        keep = (s.labels != UNLABELLED) & ~near_change(s.t, s.labels, CHANGE_MARGIN)
+        logits.append((h @ w.w_out.T + w.b_out, keep))
+        labels.append(s.labels)
+    if not any(keep.any() for _, keep in logits):
+        return 1.0
+
+    def nll(log_t: float) -> float:
+        total, count = 0.0, 0
+        for (z, keep), y in zip(logits, labels):
+            e = np.exp((z - z.max(axis=1, keepdims=True)) / math.exp(log_t))
+            v = vote(e / e.sum(axis=1, keepdims=True), checkpoint.window)
+            total -= np.log(np.maximum(v[keep, y[keep]], 1e-12)).sum()
+            count += int(keep.sum())
+        return total / count
+
+    lo, hi = (math.log(b) for b in TEMPERATURE_BOUNDS)
+    ratio = (math.sqrt(5.0) - 1.0) / 2.0
+    a, b = hi - ratio * (hi - lo), lo + ratio * (hi - lo)
+    fa, fb = nll(a), nll(b)
+    for _ in range(iterations):
+        if fa < fb:
+            hi, b, fb = b, a, fa
+            a = hi - ratio * (hi - lo)
+            fa = nll(a)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + ratio * (hi - lo)
+            fb = nll(b)
+    return float(math.exp(0.5 * (lo + hi)))
 
 
 def _checkpoint(

@@ -1,0 +1,148 @@
+"""Training-time augmentation of labelled recordings over the ranges inference must hold
+across: operator and object scale, motion tempo, and handedness.
+
+Each augmented copy of a recording applies, with a fresh draw per copy:
+
+* **position scale** k_p ~ log-uniform(``position_scale``): p' = c + k_p (p − c) about
+  the recording's centroid c (hand separations and speeds scale by k_p, as for a larger
+  or smaller person or object);
+* **tempo** k_t ~ log-uniform(``time_scale``): t' = t₀ + k_t (t − t₀) (k_t > 1: slower
+  motion, speeds / k_t, durations × k_t);
+* **mirror** with probability ``mirror_probability``: the left and right hands swap and
+  the motion is reflected about the sagittal (x–z) plane, p' = M p with M = diag(1, −1, 1)
+  and R' = M R M, i.e. q' = (−x, y, −z, w); labels swap ``right_*`` ↔ ``left_*``. A
+  right-handed operator becomes a left-handed one doing the mirrored task.
+
+Positions, quaternions and labels stay consistent, so a copy is a valid recording of a
+different (simulated) person; features are computed from it as from any file. The
+invariant feature set is scale-free by construction, so k_p mostly exercises its priors
+and floors; k_t and the mirror are where the model needs the data.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from qp_bimanual.classifier.dataset import LabelledSequence, sequence_from_trajectory
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.features import FeatureConfig
+from qp_bimanual.input.trajectory_file import HandTrajectory
+
+_MIRROR = np.array([1.0, -1.0, 1.0])  # reflection about the x–z plane, on positions
+_MIRROR_QUAT = np.array([-1.0, 1.0, -1.0, 1.0])  # M R M on (x, y, z, w)
+
+
+def mirror_label(label: str | None) -> str | None:
+    """The label of the mirrored action (``right_hand_fixed`` ↔ ``left_hand_fixed``, ...)."""
+    if label is None:
+        return None
+    for a, b in (("right_", "left_"), ("left_", "right_")):
+        if label.startswith(a):
+            return b + label[len(a) :]
+    return label
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Ranges of the augmentation (validated).
+
+    Attributes:
+        copies: augmented copies per training recording (the original is kept too).
+        position_scale: (lo, hi) of k_p, drawn log-uniformly [-].
+        time_scale: (lo, hi) of k_t, drawn log-uniformly [-].
+        mirror_probability: P(a copy is mirrored) [-].
+    """
+
+    copies: int = 1
+    position_scale: tuple[float, float] = (0.5, 2.0)
+    time_scale: tuple[float, float] = (0.5, 2.0)
+    mirror_probability: float = 0.5
+
+    def __post_init__(self) -> None:
+        if isinstance(self.copies, bool) or not isinstance(self.copies, int) or self.copies < 0:
+            raise ConfigError(f"AugmentConfig.copies must be an integer >= 0, got {self.copies!r}")
+        for name in ("position_scale", "time_scale"):
+            lo, hi = getattr(self, name)
+            if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
+                raise ConfigError(f"AugmentConfig.{name} must be 0 < lo <= hi, got {(lo, hi)}")
+        if not 0.0 <= self.mirror_probability <= 1.0:
+            raise ConfigError("AugmentConfig.mirror_probability must be in [0, 1]")
+
+
+def transform_trajectory(
+    trajectory: HandTrajectory,
+    position_scale: float = 1.0,
+    time_scale: float = 1.0,
+    mirror: bool = False,
+) -> HandTrajectory:
+    """The recording with valid hand positions scaled about c, the centroid of both hands'
+    valid positions, p' = c + k_p (p − c), times t' = t₀ + k_t (t − t₀), and optionally
+    mirrored (module docstring). k = 1 leaves positions / times exactly as they are. The
+    features are translation-invariant, so c only keeps the hands in a plausible
+    workspace."""
+    for name, value in (("position_scale", position_scale), ("time_scale", time_scale)):
+        if not (np.isfinite(value) and value > 0):
+            raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    t, position = trajectory.t.copy(), trajectory.position.copy()
+    quaternion, valid, labels = trajectory.quaternion.copy(), trajectory.valid, trajectory.labels
+    if time_scale != 1.0:
+        t = t[0] + time_scale * (t - t[0])
+    if position_scale != 1.0:
+        ok = valid.astype(bool)
+        centre = position[ok].mean(axis=0) if ok.any() else np.zeros(3)
+        position = np.where(ok[..., None], centre + position_scale * (position - centre), position)
+    if mirror:
+        position = np.ascontiguousarray((position * _MIRROR)[:, ::-1])
+        quaternion = np.ascontiguousarray((quaternion * _MIRROR_QUAT)[:, ::-1])
+        valid = np.ascontiguousarray(valid[:, ::-1])
+        labels = None if labels is None else tuple(mirror_label(x) for x in labels)
+    return HandTrajectory(t, position, quaternion, valid, labels, trajectory.path)
+
+
+def augmented_copies(
+    trajectory: HandTrajectory, config: AugmentConfig, rng: np.random.Generator
+) -> list[tuple[HandTrajectory, dict[str, float]]]:
+    """``config.copies`` augmented copies of one recording, each with its draw
+    (``position_scale``, ``time_scale``, ``mirror``)."""
+    out = []
+    for _ in range(config.copies):
+        draw = {
+            "position_scale": _log_uniform(rng, config.position_scale),
+            "time_scale": _log_uniform(rng, config.time_scale),
+            "mirror": float(rng.random() < config.mirror_probability),
+        }
+        copy = transform_trajectory(
+            trajectory, draw["position_scale"], draw["time_scale"], bool(draw["mirror"])
+        )
+        out.append((copy, draw))
+    return out
+
+
+def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float:
+    lo, hi = bounds
+    return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+
+
+def augment_sequences(
+    sequences: Sequence[LabelledSequence],
+    trajectories: Mapping[str, HandTrajectory],
+    config: AugmentConfig,
+    rate_hz: float,
+    feature_config: FeatureConfig,
+    seed: int = 0,
+) -> list[LabelledSequence]:
+    """``config.copies`` augmented copies of each sequence (its recording looked up in
+    ``trajectories`` by the sequence's name), as sequences of the same operator (so a
+    split by operator stays disjoint); the draws are seeded by ``seed``."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for s in sequences:
+        for k, (copy, draw) in enumerate(augmented_copies(trajectories[s.name], config, rng)):
+            tag = ",".join(f"{key}={value:.3g}" for key, value in draw.items())
+            name = f"{s.name}#aug{k}({tag})"
+            out.append(sequence_from_trajectory(copy, s.operator, rate_hz, feature_config, name))
+    return out

@@ -1,0 +1,260 @@
+"""Inference that generalises: the invariant feature set, training augmentation,
+self-describing model files, temperature calibration and confidence-gated assistance."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from qp_bimanual.actions import ACTION_LABELS
+from qp_bimanual.classifier import HIDDEN_SIZE, LSTMWeights, ModelCheckpoint, load_checkpoint
+from qp_bimanual.classifier.augment import AugmentConfig, mirror_label, transform_trajectory
+from qp_bimanual.classifier.checkpoint import FORMAT_1
+from qp_bimanual.classifier.dataset import sequence_from_trajectory
+from qp_bimanual.classifier.lstm import lstm_hidden_sequence, lstm_sequence, vote
+from qp_bimanual.classifier.train import fit_temperature, with_temperature
+from qp_bimanual.errors import ConfigError, ModelFileError
+from qp_bimanual.features import (
+    INVARIANT_FEATURE_NAMES,
+    FeatureConfig,
+    _world_rotvec,
+    clocked_features,
+)
+from qp_bimanual.hands import Side
+from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
+from qp_bimanual.policy import ConfidenceGate
+
+INVARIANT = FeatureConfig(feature_set="invariant")
+
+
+def _operator(seconds: float = 40.0, seed: int = 3, rate: float = 100.0):
+    style = OperatorStyle.sample(np.random.default_rng(seed), GeneratorConfig())
+    return SimulatedOperator(style, seed).generate(seconds, rate)
+
+
+def _rows(trajectory, config: FeatureConfig = INVARIANT) -> np.ndarray:
+    return clocked_features(
+        trajectory.t, trajectory.position, trajectory.quaternion, 100.0, config, trajectory.valid
+    )[1]
+
+
+def test_world_rotation_vector_matches_scipy() -> None:
+    """log(b a⁻¹) equals scipy's rotation vector of R_b R_aᵀ, including the short way."""
+    rng = np.random.default_rng(0)
+    for _ in range(20):
+        a, b = Rotation.random(random_state=rng), Rotation.random(random_state=rng)
+        qb = b.as_quat() * (-1 if rng.random() < 0.5 else 1)  # either cover
+        got = _world_rotvec(a.as_quat().tolist(), qb.tolist())
+        np.testing.assert_allclose(got, (b * a.inv()).as_rotvec(), atol=1e-9)
+
+
+def test_invariant_rows_are_unchanged_by_scaling_the_operator() -> None:
+    """Positions ×0.5 and ×2 leave every invariant row unchanged once the priors are
+    forgotten (after the scale time), to within 0.02 on the median row difference; the
+    paper's rows change by the scale factor."""
+    trajectory = _operator(45.0)
+    nominal = _rows(trajectory)
+    late = slice(2500, None)  # after 25 s: τ = 20 s plus the 1 s prior
+    for k in (0.5, 2.0):
+        scaled = _rows(transform_trajectory(trajectory, position_scale=k))
+        difference = np.abs(scaled[late] - nominal[late])
+        assert np.median(difference) < 0.02, (k, np.median(difference, axis=0))
+        paper = _rows(transform_trajectory(trajectory, position_scale=k), FeatureConfig())
+        ratio = paper[late, 0] / _rows(trajectory, FeatureConfig())[late, 0]
+        np.testing.assert_allclose(ratio, k, rtol=1e-9)
+
+
+def test_a_truly_still_hand_reads_exactly_still() -> None:
+    """A hand that does not move at all gives log(κ) speed rows and no tremor-like speed;
+    the moving hand's rows are well above."""
+    n = 300
+    t = np.arange(n) / 100.0
+    position = np.zeros((n, 2, 3))
+    position[:, Side.LEFT] = [0.4, 0.2, 1.0]
+    position[:, Side.RIGHT] = np.stack([0.4 + 0.1 * t, -0.2 + 0 * t, 1.0 + 0 * t], axis=1)
+    quaternion = np.zeros((n, 2, 4))
+    quaternion[..., 3] = 1.0
+    rows = clocked_features(t, position, quaternion, 100.0, INVARIANT)[1]
+    names = INVARIANT_FEATURE_NAMES
+    still = rows[:, names.index("log_speed_nondominant")]
+    np.testing.assert_allclose(still, np.log(INVARIANT.floor), atol=1e-12)
+    assert np.all(rows[50:, names.index("log_speed_dominant")] > np.log(INVARIANT.floor) + 1.0)
+    assert np.all(np.isfinite(rows))
+
+
+def test_mirrored_motion_with_swapped_handedness_gives_the_same_rows() -> None:
+    """Mirroring the recording (hands swapped, reflected) and making the left hand
+    dominant gives exactly the rows of the original, right-dominant: the features are
+    symmetric, handedness is data."""
+    trajectory = _operator(10.0)
+    mirrored = transform_trajectory(trajectory, mirror=True)
+    left = FeatureConfig("left", feature_set="invariant")
+    np.testing.assert_allclose(_rows(mirrored, left), _rows(trajectory), atol=1e-9)
+
+
+def test_mirror_is_an_involution_that_swaps_sides_and_labels() -> None:
+    """Mirroring twice is the identity; once, it swaps the hands and right/left labels,
+    keeps unit quaternions and keeps each hand's angular speed."""
+    trajectory = _operator(5.0)
+    once = transform_trajectory(trajectory, mirror=True)
+    twice = transform_trajectory(once, mirror=True)
+    np.testing.assert_allclose(twice.position, trajectory.position, atol=1e-12)
+    np.testing.assert_allclose(twice.quaternion, trajectory.quaternion, atol=1e-15)
+    assert twice.labels == trajectory.labels
+    assert mirror_label("right_hand_fixed") == "left_hand_fixed"
+    assert mirror_label("left_hand_seeking") == "right_hand_seeking"
+    assert mirror_label("self_handover") == "self_handover"
+    np.testing.assert_allclose(np.linalg.norm(once.quaternion, axis=-1), 1.0, atol=1e-12)
+    for side in (Side.LEFT, Side.RIGHT):
+        a = Rotation.from_quat(trajectory.quaternion[:, side])
+        b = Rotation.from_quat(once.quaternion[:, side.other])
+        np.testing.assert_allclose(
+            (a[1:] * a[:-1].inv()).magnitude(), (b[1:] * b[:-1].inv()).magnitude(), atol=1e-9
+        )
+    np.testing.assert_allclose(once.position[:, 0, 1], -trajectory.position[:, 1, 1])
+
+
+def test_augmentation_config_is_validated() -> None:
+    """Bad augmentation ranges are refused naming the field."""
+    with pytest.raises(ConfigError, match="position_scale"):
+        AugmentConfig(position_scale=(2.0, 1.0))
+    with pytest.raises(ConfigError, match="copies"):
+        AugmentConfig(copies=-1)
+
+
+def _checkpoint(features: FeatureConfig = INVARIANT, seed: int = 0) -> ModelCheckpoint:
+    rng = np.random.default_rng(seed)
+    h, f, c = HIDDEN_SIZE, features.n_features, len(ACTION_LABELS)
+    weights = LSTMWeights(
+        w_ih=rng.normal(0, 0.5, (4 * h, f)),
+        w_hh=rng.normal(0, 0.3, (4 * h, h)),
+        b=rng.normal(0, 0.1, 4 * h),
+        w_out=rng.normal(0, 2.0, (c, h)),
+        b_out=rng.normal(0, 0.1, c),
+    )
+    return ModelCheckpoint(
+        weights, np.zeros(f), np.ones(f), window=10, feature_config=features, temperature=1.5
+    )
+
+
+def _rewrite_header(path, out, change) -> object:
+    with np.load(path) as data:
+        contents = {k: data[k] for k in data.files}
+    header = json.loads(str(contents["header"]))
+    change(header)
+    contents["header"] = np.array(json.dumps(header))
+    np.savez(out, **contents)
+    return out
+
+
+def test_model_files_describe_their_features_and_reject_bad_blocks(tmp_path) -> None:
+    """A saved model carries its feature set, constants, column names, normalisation and
+    temperature and loads back equal; a missing or malformed block, a foreign column list
+    or an absurd window is refused naming the problem; a format-1 file loads as the paper
+    set."""
+    ckpt = _checkpoint()
+    path = ckpt.save(tmp_path / "m.npz")
+    loaded = load_checkpoint(path)
+    assert loaded.feature_config == INVARIANT and loaded.temperature == 1.5
+    np.testing.assert_array_equal(loaded.weights.w_out, ckpt.weights.w_out)
+    header = json.loads(str(np.load(path)["header"]))
+    assert header["features"]["names"] == list(INVARIANT_FEATURE_NAMES)
+    bad = {
+        "no 'normalisation' block": lambda h: h.pop("normalisation"),
+        "no 'features' block": lambda h: h.pop("features"),
+        "normalisation.std must be 12 numbers": lambda h: h["normalisation"].update(std=[1.0]),
+        "normalisation.mean must be 12 numbers": lambda h: h["normalisation"].update(mean="x"),
+        "names": lambda h: h["features"].update(names=["a"] * 12),
+        "window must be an integer": lambda h: h.update(window=10**13),
+        "rate_hz must be in": lambda h: h.update(rate_hz=1e9),
+        "unknown fields": lambda h: h["features"].update(tremor=1),
+        "temperature must be a number": lambda h: h["calibration"].update(temperature="hot"),
+    }
+    for k, (message, change) in enumerate(bad.items()):
+        broken = _rewrite_header(path, tmp_path / f"bad{k}.npz", change)
+        with pytest.raises(ModelFileError, match=message):
+            load_checkpoint(broken)
+    paper = _checkpoint(FeatureConfig())
+    old = paper.save(tmp_path / "old.npz")
+    with np.load(old) as data:
+        contents = {k: data[k] for k in data.files}
+    contents["header"] = np.array(
+        json.dumps({"format": FORMAT_1, "labels": list(ACTION_LABELS), "window": 10,
+                    "rate_hz": 100.0, "feature_config": {"dominant": "right"}})
+    )  # fmt: skip
+    contents["feature_mean"], contents["feature_std"] = np.zeros(6), np.ones(6)
+    np.savez(tmp_path / "v1.npz", **contents)
+    v1 = load_checkpoint(tmp_path / "v1.npz")
+    assert v1.feature_config.feature_set == "paper" and v1.temperature == 1.0
+
+
+def test_temperature_is_folded_into_the_head_exactly() -> None:
+    """with_temperature(T) gives per-step probabilities softmax(z / T) of the original
+    logits, and records T."""
+    ckpt = _checkpoint()
+    x = np.random.default_rng(1).normal(size=(50, ckpt.feature_config.n_features))
+    hot = with_temperature(ckpt, 2.0)
+    z = lstm_hidden_sequence(ckpt.weights, x) @ ckpt.weights.w_out.T + ckpt.weights.b_out
+    e = np.exp((z - z.max(axis=1, keepdims=True)) / 2.0)
+    np.testing.assert_allclose(lstm_sequence(hot.weights, x), e / e.sum(1, keepdims=True))
+    assert hot.temperature == pytest.approx(3.0)
+
+
+def test_fitted_temperature_calibrates_an_overconfident_model() -> None:
+    """A random model with large logits is overconfident on real motion: the fitted T is
+    > 1 and lowers the voted negative log-likelihood of the truth by > 20 %."""
+    ckpt = _checkpoint()
+    sequences = [
+        sequence_from_trajectory(_operator(30.0, seed=s), f"op{s}", 100.0, INVARIANT)
+        for s in (1, 2)
+    ]
+
+    def nll(model: ModelCheckpoint) -> float:
+        losses = []
+        for s in sequences:
+            p = lstm_sequence(model.weights, (s.features - model.feature_mean) / model.feature_std)
+            v = vote(p, model.window)
+            losses.append(-np.log(np.maximum(v[np.arange(len(v)), s.labels], 1e-12)))
+        return float(np.mean(np.concatenate(losses)))
+
+    temperature = fit_temperature(ckpt, sequences)
+    assert temperature > 1.0
+    assert nll(with_temperature(ckpt, temperature)) < 0.8 * nll(ckpt)
+
+
+def test_confidence_gate_levels_and_validation() -> None:
+    """ℓ(p) is 0 at or below release, 1 from full, linear between; bad thresholds are
+    refused; the off gate engages at full weight on any confidence."""
+    gate = ConfidenceGate(engage=0.6, release=0.5, full=0.8)
+    assert gate.level(0.5) == 0.0 and gate.level(0.65) == pytest.approx(0.5)
+    assert gate.level(0.8) == 1.0 and gate.level(0.99) == 1.0
+    assert ConfidenceGate.off().level(0.01) == 1.0
+    with pytest.raises(ConfigError, match="release <= engage"):
+        ConfidenceGate(engage=0.4, release=0.5)
+
+
+def test_policy_engages_only_with_confidence_and_scales_the_weight(default_robot) -> None:
+    """Below the engage threshold a recognised hold leaves plain mimicry; above it the
+    hold engages and its blend settles at ℓ(p) < 1 for a middling p; it stays engaged
+    down to the release threshold and drops below it."""
+    from qp_bimanual.policy import HOLD, AssistanceConfig, AssistancePolicy, MimicryWeights
+
+    policy = AssistancePolicy(default_robot, MimicryWeights(), None, AssistanceConfig())
+    T_ee = np.stack([default_robot.T_world_ee(s) for s in (Side.LEFT, Side.RIGHT)])
+    key = HOLD[Side.RIGHT]
+
+    def run(p: float, ticks: int = 60):
+        for _ in range(ticks):
+            out = policy.step("right_hand_fixed", T_ee, T_ee, 0.3, 0.01, confidence=p)
+        return out
+
+    assert run(0.55).mode is None  # never reached the engage threshold
+    out = run(0.65)
+    assert out.mode == key
+    level = policy.config.confidence.level(0.65)
+    assert policy._ramp[key] == pytest.approx(level)  # settles at ℓ(p), not at 1
+    assert run(0.52).mode == key  # hysteresis: still above release
+    assert run(0.45).mode is None  # below release: mimicry again
