@@ -18,21 +18,22 @@ import numpy as np
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier import HIDDEN_SIZE, ActionClassifier, LSTMWeights, ModelCheckpoint
 from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
-from qp_bimanual.features import N_FEATURES, ClockedFeatureStream
+from qp_bimanual.features import ClockedFeatureStream, FeatureConfig
 from qp_bimanual.input import SimulatedOperatorSource
 
 
 def _random_model() -> ModelCheckpoint:
     rng = np.random.default_rng(0)
-    h, c = HIDDEN_SIZE, len(ACTION_LABELS)
+    features = FeatureConfig(feature_set="invariant")
+    h, c, f = HIDDEN_SIZE, len(ACTION_LABELS), features.n_features
     weights = LSTMWeights(
-        rng.normal(0, 0.3, (4 * h, N_FEATURES)),
+        rng.normal(0, 0.3, (4 * h, f)),
         rng.normal(0, 0.3, (4 * h, h)),
         np.zeros(4 * h),
         rng.normal(0, 0.3, (c, h)),
         np.zeros(c),
     )
-    return ModelCheckpoint(weights, np.zeros(N_FEATURES), np.ones(N_FEATURES))
+    return ModelCheckpoint(weights, np.zeros(f), np.ones(f), feature_config=features)
 
 
 def _timed(fn, items) -> np.ndarray:
@@ -65,7 +66,10 @@ def main() -> None:
             rows["step (one tick)"] = _timed(classifier.step, ticks)
             classifier.reset()
         rows[f"update, {rate:.0f} Hz input"] = _timed(classifier.update, frames)
-    print(f"action inference per sample, {args.samples} samples of a simulated operator, {source}")
+    print(
+        f"action inference per sample, {args.samples} samples of a simulated operator, {source} "
+        f"({checkpoint.feature_config.feature_set} features)"
+    )
     for name, v in rows.items():
         print(f"{name:<22} median {np.median(v):6.1f} µs   p99 {np.percentile(v, 99):6.1f} µs")
 

@@ -20,6 +20,7 @@ Each metric is summarised as ``{"median", "max"}`` over its ticks (over segments
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -143,3 +144,62 @@ class AssistMetrics:
                 "tracking_error_mm": _summary(v["tracking_error_mm"]),
             }
         return out or None
+
+
+class EngagementMetrics:
+    """False engagements of a labelled run and what they cost.
+
+    An *engagement* is a tick whose engaged mode differs from the previous tick's and is
+    not mimicry. It is *false* when the mode that the ground-truth label would engage
+    (``mode_of(label)``, under the same enable flags) is a different one. The cost of a
+    false engagement is measured where it acts, by the hand error ‖p_ee − p_hand‖ [mm]
+    (the end effector against the operator's mapped hand, the larger of the two sides)
+    on falsely engaged ticks, beside the same error on ticks of correct mimicry (truth
+    and decision both without a mode)."""
+
+    def __init__(self, mode_of: Callable[[str], str | None], dt: float) -> None:
+        self._mode_of = mode_of
+        self._dt = dt
+        self._previous: str | None = None
+        self.engagements = self.false_engagements = self.labelled_ticks = 0
+        self._false_error: list[float] = []
+        self._mimicry_error: list[float] = []
+
+    def add(
+        self, label: str | None, mode: str | None, T_world_ee: np.ndarray, T_world_hand
+    ) -> None:
+        """One tick: its ground-truth label, the engaged mode key, the end-effector and
+        mapped-hand poses (2, 4, 4) [m] (``T_world_hand`` None: hands not mapped)."""
+        previous, self._previous = self._previous, mode
+        if label is None:
+            return
+        self.labelled_ticks += 1
+        truth = self._mode_of(label)
+        if mode is not None and mode != previous:
+            self.engagements += 1
+            self.false_engagements += mode != truth
+        if T_world_hand is None or (mode is not None and mode == truth):
+            return
+        error = 1e3 * float(
+            np.max(np.linalg.norm(T_world_ee[:, :3, 3] - T_world_hand[:, :3, 3], axis=1))
+        )
+        if mode is not None:
+            self._false_error.append(error)
+        elif truth is None:
+            self._mimicry_error.append(error)
+
+    def result(self) -> dict | None:
+        """``None`` for an unlabelled run."""
+        if not self.labelled_ticks:
+            return None
+        minutes = self.labelled_ticks * self._dt / 60.0
+        return {
+            "engagements": self.engagements,
+            "false_engagements": self.false_engagements,
+            "false_engagements_per_min": self.false_engagements / minutes,
+            "false_engaged_ticks": len(self._false_error),
+            "hand_error_mm": {
+                "false_engaged": _summary(self._false_error),
+                "correct_mimicry": _summary(self._mimicry_error),
+            },
+        }

@@ -4,6 +4,7 @@ evaluate-classifier | robots``."""
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import signal
 import sys
@@ -65,6 +66,7 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
         "--model", default=None, help="action classifier model (.npz; default: the shipped one)"
     )
     _add_switch_margin(p)
+    _add_confidence_gate(p)
     _add_backend_options(p)
 
 
@@ -103,6 +105,32 @@ def _add_switch_margin(p: argparse.ArgumentParser) -> None:
         help="decision hysteresis: switch only when the new action's voted probability "
         "exceeds the current one's by this much (default 0: plain vote)",
     )
+
+
+def _add_confidence_gate(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--confidence-gate",
+        default="0.6,0.5,0.8",
+        metavar="ENGAGE,RELEASE,FULL",
+        help="a recognised mode engages at calibrated probability >= ENGAGE, releases "
+        "below RELEASE and reaches full weight at FULL (default 0.6,0.5,0.8; 'off': engage "
+        "on every recognition at full weight)",
+    )
+
+
+def confidence_gate(text: str):
+    """The :class:`~qp_bimanual.policy.ConfidenceGate` of a ``--confidence-gate`` value."""
+    from qp_bimanual.policy import ConfidenceGate
+
+    if text.strip().lower() == "off":
+        return ConfidenceGate.off()
+    try:
+        engage, release, full = (float(x) for x in text.split(","))
+    except ValueError:
+        raise ConfigError(
+            f"--confidence-gate: expected 'off' or three numbers ENGAGE,RELEASE,FULL, got {text!r}"
+        ) from None
+    return ConfidenceGate(engage=engage, release=release, full=full)
 
 
 def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
@@ -148,6 +176,12 @@ def make_controller(args: argparse.Namespace):
         groove=_groove_config(args),
     )
     config = condition_config(args.condition, parse_assist(args.assist), config)
+    config = dataclasses.replace(
+        config,
+        assistance=dataclasses.replace(
+            config.assistance, confidence=confidence_gate(args.confidence_gate)
+        ),
+    )
     # the classifier runs in every condition (its accuracy is reported), but only the
     # assisted condition acts on it
     classifier = None
@@ -300,7 +334,8 @@ def cmd_study(args: argparse.Namespace) -> int:
     if args.seeds < 1 or args.jobs < 1:
         raise ConfigError("--seeds and --jobs must be at least 1")
     extra = ["--robot", args.robot, "--switch-margin", str(args.switch_margin),
-             "--mirror-coupling", str(args.mirror_coupling)]  # fmt: skip
+             "--mirror-coupling", str(args.mirror_coupling),
+             "--confidence-gate", args.confidence_gate]  # fmt: skip
     if args.model:
         extra += ["--model", args.model]
     if args.scale is not None:
@@ -364,19 +399,50 @@ def cmd_modes(args: argparse.Namespace) -> int:
 
 
 def cmd_generate_data(args: argparse.Namespace) -> int:
-    from qp_bimanual.input.simulated_operator import (
-        MANIFEST_NAME,
-        GeneratorConfig,
-        generate_dataset,
-    )
+    if args.family == "b":
+        from qp_bimanual.input.via_point_operator import (
+            MANIFEST_NAME,
+            ViaPointConfig,
+            generate_dataset_b,
+        )
 
-    config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
-    paths = generate_dataset(
-        args.out, args.operators, args.minutes, args.seed, args.rate, config, args.jitter, args.drop
-    )
+        lo, hi = args.noise_scale
+        base = ViaPointConfig()
+        config_b = ViaPointConfig(
+            tremor_rms_m=(base.tremor_rms_m[0] * lo, base.tremor_rms_m[1] * hi),
+            drift_rms_m=(base.drift_rms_m[0] * lo, base.drift_rms_m[1] * hi),
+        )
+        paths = generate_dataset_b(
+            args.out,
+            args.operators,
+            args.minutes,
+            args.seed,
+            args.rate,
+            args.jitter,
+            args.drop,
+            config_b,
+        )
+    else:
+        from qp_bimanual.input.simulated_operator import (
+            MANIFEST_NAME,
+            GeneratorConfig,
+            generate_dataset,
+        )
+
+        config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
+        paths = generate_dataset(
+            args.out,
+            args.operators,
+            args.minutes,
+            args.seed,
+            args.rate,
+            config,
+            args.jitter,
+            args.drop,
+        )
     print(
-        f"{len(paths)} simulated operators x {args.minutes:g} min at {args.rate:g} Hz written "
-        f"to {args.out} (labelled CSVs, {MANIFEST_NAME})"
+        f"{len(paths)} simulated operators (family {args.family.upper()}) x {args.minutes:g} min "
+        f"at {args.rate:g} Hz written to {args.out} (labelled CSVs, {MANIFEST_NAME})"
     )
     return 0
 
@@ -557,6 +623,7 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--model", default=None, help="action classifier model (.npz)")
     study.add_argument("--scale", type=float, default=None, help="motion scale (default: robot's)")
     _add_switch_margin(study)
+    _add_confidence_gate(study)
     _add_mirror_coupling(study)
     study.add_argument(
         "--json", metavar="PATH", help="write every run's measures as JSON ('-' = stdout)"
@@ -621,6 +688,14 @@ def build_parser() -> argparse.ArgumentParser:
         "generate-data", help="labelled two-hand motion of simulated operators (SPEC section 9)"
     )
     gd.add_argument("--operators", type=int, required=True, help="simulated people")
+    gd.add_argument(
+        "--family",
+        choices=("a", "b"),
+        default="a",
+        help="simulated-operator family: a = beta submovements and a macro grammar "
+        "(default), b = minimum-jerk via points and an activity script "
+        "(qp_bimanual.input.via_point_operator)",
+    )
     gd.add_argument("--minutes", type=float, default=3.0, help="per operator (default 3)")
     gd.add_argument("--seed", type=int, default=0)
     gd.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz (default 100)")
@@ -630,7 +705,9 @@ def build_parser() -> argparse.ArgumentParser:
         nargs=2,
         default=(1.0, 1.0),
         metavar=("LO", "HI"),
-        help="per-operator multiplier range of tremor and rotation noise (default 1 1)",
+        help="per-operator multiplier range of tremor and rotation noise (default 1 1); "
+        "with --family b, LO and HI multiply the low and high ends of family B's tremor "
+        "(0-4 mm RMS) and drift (0-3 mm) ranges, so its still-hand operators stay still",
     )
     gd.add_argument(
         "--jitter", type=float, default=0.0, help="timestamp noise std, fraction of the period"

@@ -12,7 +12,7 @@ from typing import Protocol
 import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
-from qp_bimanual.assist_metrics import AssistMetrics
+from qp_bimanual.assist_metrics import AssistMetrics, EngagementMetrics
 from qp_bimanual.command import TIMED_STAGES, Command
 from qp_bimanual.controller import LoopStats, SharedController
 from qp_bimanual.hands import SIDES, HandSource
@@ -51,6 +51,9 @@ class RunSummary:
     # per-action metrics over the input's ground-truth segments
     # (qp_bimanual.assist_metrics); None for unlabelled input
     assist_metrics: dict[str, dict] | None = None
+    # false engagements of the assistance modes and their cost
+    # (qp_bimanual.assist_metrics.EngagementMetrics); None for unlabelled input
+    engagements: dict | None = None
     condition: str | None = None  # study condition (qp_bimanual.conditions), if set
     assist: str | None = None  # enabled assistance modes, if set
     classifier: str | None = None  # "lstm", "oracle" or None (no action recognition)
@@ -85,6 +88,12 @@ class RunSummary:
             lines.append(
                 f"action recognition: {100 * self.classification['frame_accuracy']:.1f} % of "
                 f"{self.classification['ticks']} labelled ticks agree with the labels"
+            )
+        if self.engagements is not None and self.engagements["engagements"]:
+            e = self.engagements
+            lines.append(
+                f"mode engagements {e['engagements']}, false {e['false_engagements']} "
+                f"({e['false_engagements_per_min']:.2f}/min)"
             )
         if self.mode_ticks:
             modes = ", ".join(f"{mode} {n}" for mode, n in self.mode_ticks.items())
@@ -144,6 +153,7 @@ def run_session(
     mode_ticks: dict[str, int] = {}
     labelled_ticks = agreeing_ticks = 0
     assist = AssistMetrics(controller.retargeter.scale)
+    engagements = EngagementMetrics(controller.policy.mode_of, dt)
     iterator = range(n_ticks)
     if progress:
         from tqdm import tqdm
@@ -166,6 +176,7 @@ def run_session(
         assist.add(
             frame.label, command.T_world_ee, command.T_world_hand, frame.position, frame.all_valid
         )
+        engagements.add(frame.label, d.mode, command.T_world_ee, command.T_world_hand)
         for s in SIDES:
             if command.engaged[s] and frame.valid[s]:
                 pos_err[s.label].append(float(d.position_error_m[s]))
@@ -201,5 +212,6 @@ def run_session(
             else None
         ),
         assist_metrics=assist.result(),
+        engagements=engagements.result(),
         backend=controller.config.backend_label,
     )

@@ -47,6 +47,7 @@ def report(scenario: Scenario, summary: RunSummary, seed: int) -> dict:
         "classification": summary.classification,
         "mode_ticks": summary.mode_ticks,
         "assist_metrics": summary.assist_metrics,
+        "engagements": summary.engagements,
         "timing": {"tick_us": summary.tick_us, "stages_us": summary.stage_us},
         "limit_violations": summary.limit_violations,
         "velocity_violations": summary.velocity_violations,
