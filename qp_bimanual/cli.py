@@ -376,6 +376,18 @@ def cmd_replay(args: argparse.Namespace) -> int:
     return _run(args, source, realtime=not args.headless, meta={"source": str(args.file)})
 
 
+def cmd_ablate(args: argparse.Namespace) -> int:
+    from qp_bimanual.ablation import markdown, run_ablation
+
+    options = ["--robot", args.robot, "--confidence-gate", args.confidence_gate,
+               "--switch-margin", str(args.switch_margin)]  # fmt: skip
+    if args.model:
+        options += ["--model", args.model]
+    result = run_ablation(args.paths, options)
+    _emit(args.json, json.dumps(result, indent=2), markdown(result))
+    return 0 if result["ok"] else 1
+
+
 def cmd_bench(args: argparse.Namespace) -> int:
     from qp_bimanual.bench import format_table, run_benchmarks
 
@@ -650,6 +662,19 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", metavar="PATH", help="write the comparison as JSON ('-' = stdout)"
     )
     compare.set_defaults(func=cmd_compare)
+
+    ablate = sub.add_parser(
+        "ablate",
+        help="replay labelled files unassisted, LSTM-assisted and oracle-assisted; exit 1 "
+        "if LSTM assistance is worse than none by more than 5 % on any metric",
+    )
+    ablate.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
+    ablate.add_argument("--robot", default="qpb-torso", help="bundled robot or .toml record")
+    ablate.add_argument("--model", default=None, help="classifier model (default: shipped)")
+    ablate.add_argument("--json", metavar="PATH", help="write the results as JSON ('-' = stdout)")
+    _add_switch_margin(ablate)
+    _add_confidence_gate(ablate)
+    ablate.set_defaults(func=cmd_ablate)
 
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")
     replay.add_argument("file", type=Path, help="hand-trajectory file (SPEC section 9 format)")

@@ -59,6 +59,8 @@ INVARIANT_FEATURE_NAMES: tuple[str, ...] = (
     "log_angular_speed_dominant",
     "log_angular_speed_nondominant",
     "angular_incoherence",
+    "forward_share_dominant",
+    "forward_share_nondominant",
 )
 
 
@@ -201,7 +203,28 @@ def _valid_samples(
     return np.ones(n, dtype=bool) if valid is None else np.asarray(valid, dtype=bool).all(axis=1)
 
 
-class FeatureStream:
+class _SampleStream:
+    """One valid sample in, one feature row out (:meth:`update_arrays`, per subclass);
+    an invalid sample returns the previous row again."""
+
+    _row: np.ndarray
+
+    @property
+    def row(self) -> np.ndarray:
+        """The last row returned (zeros before the first valid sample)."""
+        return self._row
+
+    def update(self, frame: HandFrame) -> np.ndarray:
+        """The row at ``frame`` (a copy; see the class docstring)."""
+        if not frame.all_valid:
+            return self._row.copy()
+        return self.update_arrays(frame.t, frame.position, frame.quaternion)
+
+    def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class FeatureStream(_SampleStream):
     """Streaming features: :meth:`update` takes one sample and returns its row (6,).
 
     Same definitions and invalid-sample rule as :func:`compute_features`; a sample
@@ -217,17 +240,6 @@ class FeatureStream:
     def reset(self) -> None:
         self._prev: tuple[float, list, list, float] | None = None  # t, p, q, distance
         self._row = np.zeros(N_FEATURES)
-
-    @property
-    def row(self) -> np.ndarray:
-        """The last row returned (zeros before the first valid sample)."""
-        return self._row
-
-    def update(self, frame: HandFrame) -> np.ndarray:
-        """Row (6,) of the features at ``frame`` (a copy; see the module docstring)."""
-        if not frame.all_valid:
-            return self._row.copy()
-        return self.update_arrays(frame.t, frame.position, frame.quaternion)
 
     def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
         """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
@@ -257,7 +269,7 @@ class FeatureStream:
         return self._row.copy()
 
 
-class InvariantFeatureStream:
+class InvariantFeatureStream(_SampleStream):
     """Dimensionless features of the two hands, invariant by construction to the
     operator's scale and robust to tremor (the ``"invariant"`` feature set).
 
@@ -286,9 +298,12 @@ class InvariantFeatureStream:
       velocity_incoherence        ‖u_d − u_n‖ / (‖u_d‖ + ‖u_n‖ + κ S_v)      0: rigid
       log_angular_speed_{d,n}     log(‖w‖ / S_ω + κ)
       angular_incoherence         ‖w_d − w_n‖ / (‖w_d‖ + ‖w_n‖ + κ S_ω)
+      forward_share_{d,n}         U · x̂ / (‖U‖ + κ S_v)                       ∈ (−1, 1)
       ==========================  ==========================================  ============
 
-      with ê = (p_d − p_n) / ‖p_d − p_n‖ (closing_share > 0: the hands separate).
+      with ê = (p_d − p_n) / ‖p_d − p_n‖ (closing_share > 0: the hands separate) and x̂
+      the tracking frame's forward axis (SPEC §9): a reach *out* for an object moves
+      forward, bringing it back moves toward the body, and both move one hand only.
 
     Scaling every position by k scales distances, speeds and their running scales alike,
     so after the priors are forgotten every row is unchanged; a change of tempo changes
@@ -314,16 +329,6 @@ class InvariantFeatureStream:
         self._d_long = self._d_short = 0.0
         self._s_v = self.config.prior_speed
         self._s_w = self.config.prior_angular_speed
-
-    @property
-    def row(self) -> np.ndarray:
-        return self._row
-
-    def update(self, frame: HandFrame) -> np.ndarray:
-        """Row (12,) at ``frame`` (a copy; the previous row for an invalid sample)."""
-        if not frame.all_valid:
-            return self._row.copy()
-        return self.update_arrays(frame.t, frame.position, frame.quaternion)
 
     def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
         """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
@@ -394,6 +399,8 @@ class InvariantFeatureStream:
                 math.log(sw_d / s_w + kappa),
                 math.log(sw_o / s_w + kappa),
                 math.dist(w_d, w_o) / (sw_d + sw_o + kappa * s_w),
+                fd[3][0] / (sU_d + kappa * s_v),
+                fo[3][0] / (sU_o + kappa * s_v),
             ]
         )
 

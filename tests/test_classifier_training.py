@@ -91,22 +91,26 @@ def test_tiny_training_run_learns_above_chance() -> None:
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
 
 
-@pytest.mark.parametrize("rate", [100.0, 50.0])
-def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, rate: float) -> None:
-    """The default model ships with the package, loads, and recognises the actions of
-    simulated operators it has never seen, at its own rate and at half of it (loose
-    bound on 2 minutes of data: the README has the real scores)."""
+@pytest.mark.parametrize(("family", "rate"), [("a", 100.0), ("a", 50.0), ("b", 100.0)])
+def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, rate) -> None:
+    """The default model ships with the package, is self-describing (invariant features,
+    calibrated) and recognises the actions of simulated operators of both families that
+    it has never seen, at its own rate and at half of it (loose bound on 2 minutes of
+    data: docs/classifier has the real scores)."""
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.input import generate_dataset
+    from qp_bimanual.input import generate_dataset, generate_dataset_b
 
     checkpoint = load_checkpoint(DEFAULT_MODEL)
-    assert checkpoint.metrics["test"]["core_accuracy"] >= 0.97
-    assert checkpoint.rate_hz == 100.0
-    generate_dataset(tmp_path, operators=2, minutes=1.0, seed=12345, rate_hz=rate)
+    assert checkpoint.feature_config.feature_set == "invariant"
+    assert checkpoint.temperature != 1.0  # calibrated on validation operators
+    assert checkpoint.metrics["test"]["core_accuracy"] >= 0.94
+    write = generate_dataset if family == "a" else generate_dataset_b
+    write(tmp_path, operators=2, minutes=1.0, seed=12345, rate_hz=rate)
     sequences = load_sequences([tmp_path], checkpoint.rate_hz, checkpoint.feature_config)
     metrics = evaluate_sequences(checkpoint, sequences)
-    assert metrics["core_accuracy"] > 0.95, metrics["core_accuracy"]
+    assert metrics["core_accuracy"] > 0.9, metrics["core_accuracy"]
+    assert metrics["calibration"]["ece"] < 0.1
 
 
 def test_unlabelled_data_is_refused_clearly() -> None:

@@ -177,6 +177,12 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     args = ["train", "--data", str(data), "--out", str(model), "--epochs", "2"]
     assert main([*args, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0
     assert model.is_file()
+    from qp_bimanual.classifier import load_checkpoint
+
+    trained = load_checkpoint(model)  # the default recipe: invariant features, augmented
+    assert trained.feature_config.feature_set == "invariant"
+    assert trained.metrics["augmentation"]["copies"] == 1
+    assert main([*args, "--augment", "-1"]) == 2  # a clear error, no traceback
     capsys.readouterr()
     plots = tmp_path / "plots"
     args = ["evaluate-classifier", str(data), "--model", str(model), "--json", "-"]

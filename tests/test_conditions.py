@@ -25,12 +25,12 @@ from qp_bimanual.policy import AssistanceFlags
 from qp_bimanual.robot import load_robot
 from qp_bimanual.session import run_session
 
-DURATION = 8.0  # [s] seed 3: both hands busy, several actions
+DURATION = 8.0  # [s] seed 5: both hands busy, several actions (reaches, a handover)
 
 
 @pytest.fixture(scope="module")
 def source() -> SimulatedOperatorSource:
-    return SimulatedOperatorSource(DURATION, seed=3)
+    return SimulatedOperatorSource(DURATION, seed=5)
 
 
 def test_assist_families_are_the_flag_fields() -> None:

@@ -165,9 +165,9 @@ def test_model_files_describe_their_features_and_reject_bad_blocks(tmp_path) -> 
     bad = {
         "no 'normalisation' block": lambda h: h.pop("normalisation"),
         "no 'features' block": lambda h: h.pop("features"),
-        "normalisation.std must be 12 numbers": lambda h: h["normalisation"].update(std=[1.0]),
-        "normalisation.mean must be 12 numbers": lambda h: h["normalisation"].update(mean="x"),
-        "names": lambda h: h["features"].update(names=["a"] * 12),
+        "normalisation.std must be 14 numbers": lambda h: h["normalisation"].update(std=[1.0]),
+        "normalisation.mean must be 14 numbers": lambda h: h["normalisation"].update(mean="x"),
+        "names": lambda h: h["features"].update(names=["a"] * 14),
         "window must be an integer": lambda h: h.update(window=10**13),
         "rate_hz must be in": lambda h: h.update(rate_hz=1e9),
         "unknown fields": lambda h: h["features"].update(tremor=1),
@@ -258,3 +258,16 @@ def test_policy_engages_only_with_confidence_and_scales_the_weight(default_robot
     assert policy._ramp[key] == pytest.approx(level)  # settles at ℓ(p), not at 1
     assert run(0.52).mode == key  # hysteresis: still above release
     assert run(0.45).mode is None  # below release: mimicry again
+
+
+def test_confidence_gate_option_is_parsed_and_checked() -> None:
+    """``--confidence-gate`` takes 'off' or ENGAGE,RELEASE,FULL; anything else is a
+    clear error (exit 2 from the command line)."""
+    from qp_bimanual.cli import confidence_gate, main
+
+    assert confidence_gate("0.7,0.55,0.9") == ConfidenceGate(0.7, 0.55, 0.9)
+    assert confidence_gate("off") == ConfidenceGate.off()
+    for bad in ("0.6,0.5", "a,b,c", "0.4,0.5,0.8", "nan,nan,nan"):
+        with pytest.raises(ConfigError):
+            confidence_gate(bad)
+    assert main(["run", "trash_bin", "--headless", "--confidence-gate", "0.6"]) == 2

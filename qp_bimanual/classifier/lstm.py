@@ -153,11 +153,11 @@ class SwitchRule:
     moves to the voted argmax c only when v_c − v_d > ``margin`` over the current
     decision d (``margin`` = 0: plain argmax). Starts at ``initial``.
 
-    Measured with the shipped model on 20 fresh simulated operators (ω = 0.3 s), the
-    margin trades onset latency for fewer false switches a little better than a longer
-    vote does: margin 0.2 gives 230 ms / 3.3 false switches per min / 97.3 % core
-    accuracy, where ω = 0.4 s gives 240 ms / 3.8 / 97.3 % (margin 0: 190 ms / 5.3 /
-    97.8 %)."""
+    Measured with the previous model (paper features, commit ed638f8) on 20 fresh
+    operators (ω = 0.3 s), the margin trades onset latency for fewer false switches a
+    little better than a longer vote does: margin 0.2 gives 230 ms / 3.3 false switches
+    per min / 97.3 % core accuracy, where ω = 0.4 s gives 240 ms / 3.8 / 97.3 % (margin
+    0: 190 ms / 5.3 / 97.8 %)."""
 
     def __init__(self, margin: float, initial: int) -> None:
         if not (math.isfinite(margin) and 0.0 <= margin < 1.0):

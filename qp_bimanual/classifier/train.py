@@ -56,8 +56,8 @@ class TrainConfig:
         chunk_seconds: training sequence length [s].
         window_seconds: ω, the vote window [s]. The SPEC suggests about one second; a
             1 s vote cannot meet the ≤ 250 ms onset latency (the vote needs about half
-            its window to turn). Measured with the shipped model on 20 fresh operators:
-            ω = 1 s gives 81.5 % core accuracy and 540 ms median onset latency; 0.3 s
+            its window to turn). Measured with the previous model (commit ed638f8) on 20
+            operators: ω = 1 s gives 81.5 % core accuracy and 540 ms median onset latency; 0.3 s
             gives 97.8 % and 190 ms with 5.3 false switches/min; 0.1 s gives 98.0 % and
             100 ms but 13 false switches/min. Hence 0.3 s.
         rate_hz: the model clock [Hz] the recordings were resampled onto (sets ω and

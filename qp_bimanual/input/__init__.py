@@ -1,5 +1,7 @@
-"""Hand input: trajectory files (SPEC section 9), file replay, and the simulated operator
-(labelled, human-like motion for the demo, training and scenarios)."""
+"""Hand input: trajectory files (SPEC section 9), file replay, and two independently
+designed families of simulated operators (labelled, human-like motion for the demo,
+training, evaluation and scenarios): family A (:mod:`.simulated_operator`) and family B
+(:mod:`.via_point_operator`)."""
 
 from qp_bimanual.input.simulated_operator import (
     GeneratorConfig,
@@ -23,6 +25,11 @@ from qp_bimanual.input.trajectory_file import (
     read_trajectory,
     write_trajectory,
 )
+from qp_bimanual.input.via_point_operator import (
+    ViaPointConfig,
+    ViaPointOperator,
+    generate_dataset_b,
+)
 
 __all__ = [
     "GeneratorConfig",
@@ -39,6 +46,9 @@ __all__ = [
     "TIME_COLUMN",
     "HandTrajectory",
     "ReplaySource",
+    "ViaPointConfig",
+    "ViaPointOperator",
+    "generate_dataset_b",
     "min_jerk",
     "pose_columns",
     "read_trajectory",

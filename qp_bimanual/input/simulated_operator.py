@@ -14,7 +14,8 @@ Every class has the kinematic signature the paper (section 2.1) found in people:
   distance 0.06-0.12 m) and hold briefly, then separate more slowly. The whole episode is
   labelled.
 * ``<side>_hand_seeking``: the named hand reaches 0.2-0.6 m away from the other hand (peak
-  speed 0.6-1.5 m/s) and pauses to grasp; the other hand is still. The return trip is null.
+  speed 0.6-1.5 m/s); the other hand is still. The grasp pause at the end of the reach
+  and the return trip are null.
 * ``null``: idle, independent (uncorrelated) motion of both hands, and the transitions
   between actions (bringing an object back, approaching a work pose, grasping and releasing
   a big object, putting something down, returning to rest).
@@ -154,21 +155,26 @@ class GeneratorConfig:
     reach_distance               (0.2, 0.6) m         seeking reach length (× reach_scale)
     reach_peak_speed             (0.6, 1.5) m/s       seeking peak speed (× speed_factor)
     reach_wrist_turn             (0.15, 0.8) rad      wrist rotation during a reach
-    grasp_pause                  (0.25, 0.7) s        pause at the end of a reach (seeking)
+    grasp_pause                  (0.25, 0.7) s        pause at the end of a reach (null)
     transition_peak_speed        (0.35, 0.8) m/s      null moves: bring back, rest, approach, ...
-    work_distance                (0.17, 0.27) m       held hand → working-hand centre
+    work_distance                (0.12, 0.5) m        held hand → working-hand centre
     work_duration                (1.5, 3.5) s         one-hand-fixed episode length
     stir_radius                  (0.03, 0.07) m       stirring circle radius
     scrub_amplitude              (0.03, 0.08) m       scrubbing half-stroke
-    work_peak_speed              (0.3, 0.8) m/s       stir / scrub peak speed
+    work_peak_speed              (0.05, 0.8) m/s      stir / scrub peak speed (slow careful
+                                                      work included)
     twist_amplitude              (0.5, 1.2) rad       twisting half-angle
+    discrete_work_probability    0.35                 P(the work is discrete manipulation:
+                                                      2-5 small moves near the held object
+                                                      with pauses and wrist flicks, e.g. a
+                                                      lid; else stir / twist / scrub)
     twist_peak_speed                                  (2.0, 6.0) rad/s twisting peak angular speed
     handover_approach_speed      (0.5, 1.2) m/s       giving hand's peak approach speed
     handover_receiver_share      (0.2, 0.45)          part of the gap the receiving hand covers
     handover_separation_ratio    (0.4, 0.7)           separation / approach peak speed
     handover_contact_distance    (0.06, 0.12) m       hand distance at contact
     handover_hold                (0.2, 0.6) s         contact duration
-    object_width                 (0.25, 0.5) m        two-handed object (hand distance)
+    object_width                 (0.12, 0.6) m        two-handed object (hand distance)
     carry_distance               (0.12, 0.4) m        one carry submovement (× reach_scale)
     carry_rotation               (0.15, 0.7) rad      object turn per submovement
     carry_peak_speed             (0.2, 0.45) m/s      object peak speed
@@ -231,19 +237,20 @@ class GeneratorConfig:
     reach_wrist_turn: Range = (0.15, 0.8)
     grasp_pause: Range = (0.25, 0.7)
     transition_peak_speed: Range = (0.35, 0.8)
-    work_distance: Range = (0.17, 0.27)
+    work_distance: Range = (0.12, 0.5)
     work_duration: Range = (1.5, 3.5)
     stir_radius: Range = (0.03, 0.07)
     scrub_amplitude: Range = (0.03, 0.08)
-    work_peak_speed: Range = (0.3, 0.8)
+    work_peak_speed: Range = (0.05, 0.8)
     twist_amplitude: Range = (0.5, 1.2)
+    discrete_work_probability: float = 0.35
     twist_peak_speed: Range = (2.0, 6.0)
     handover_approach_speed: Range = (0.5, 1.2)
     handover_receiver_share: Range = (0.2, 0.45)
     handover_separation_ratio: Range = (0.4, 0.7)
     handover_contact_distance: Range = (0.06, 0.12)
     handover_hold: Range = (0.2, 0.6)
-    object_width: Range = (0.25, 0.5)
+    object_width: Range = (0.12, 0.6)
     carry_distance: Range = (0.12, 0.4)
     carry_rotation: Range = (0.15, 0.7)
     carry_peak_speed: Range = (0.2, 0.45)
@@ -420,6 +427,7 @@ _RULES: dict[str, Callable[[str, object], object]] = {
     "balance_strength": _scalar_rule(0.0, 10.0),
     "null_share": _scalar_rule(0.0, 0.9),
     "pause_probability": _scalar_rule(0.0, 1.0),
+    "discrete_work_probability": _scalar_rule(0.0, 1.0),
     "workspace_min": _vector_rule,
     "workspace_max": _vector_rule,
     "workspace_margin": _scalar_rule(0.0, 0.2),
@@ -1024,7 +1032,8 @@ class _Planner:
     # ---- building blocks (actions) ---------------------------------------------------
 
     def seek(self, side: Side) -> None:
-        """``side`` reaches fast away from the other hand and pauses to grasp (seeking)."""
+        """``side`` reaches fast away from the other hand (seeking), then pauses to grasp
+        (null)."""
         other = side.other
         p, q = self.pos[side], self.pos[other]
         lo_reach = self.c.reach_distance[0] + 0.01  # nominal reach clears the minimum
@@ -1042,8 +1051,9 @@ class _Planner:
             )
             target = self._clip(p + distance * u)
             reach = float(np.linalg.norm(target - p))
+            # out for an object: forward or sideways, not toward the other hand
             if reach >= max(lo_reach, 0.75 * distance) and (
-                np.linalg.norm(target - q) >= gap + 0.5 * reach
+                np.linalg.norm(target - q) >= gap + 0.1 * reach
             ):
                 break
         else:
@@ -1061,14 +1071,18 @@ class _Planner:
             main = self._move(dp - fix, v, 0.0, wrist, shape, angular_speed=6.0)
             corr = _Move(0.75 * main.duration, self.rng.uniform(0.25, 0.35), fix, np.zeros(3))
             moves = [main, corr]
-        end = max(m.end for m in moves) + self._time(self._uniform(self.c.grasp_pause))
         plans = [_STILL, _STILL]
         plans[side] = _HandPlan(tuple(moves))
-        self._emit("seek", _seeking_label(side), end, _HandsMotion(tuple(plans)), side)
+        reach_end = max(m.end for m in moves)
+        self._emit("seek", _seeking_label(side), reach_end, _HandsMotion(tuple(plans)), side)
+        # the grasp pause is not a reach (SPEC: the hand "reaches out fast"): null
+        pause = self._time(self._uniform(self.c.grasp_pause))
+        self._emit("grasp", NULL_LABEL, pause, _HandsMotion((_STILL, _STILL)), side)
 
     def work(self, held: Side) -> None:
-        """The other hand approaches ``held`` (null) and works on its object: stir, twist or
-        scrub at high speed while ``held`` stays still (``<held>_hand_fixed``)."""
+        """The other hand approaches ``held`` (null) and works on its object while ``held``
+        stays still (``<held>_hand_fixed``): stir, twist or scrub, or discrete manipulation
+        (:meth:`_discrete_work`)."""
         worker = held.other
         ph = self.pos[held]
         d = self._uniform(self.c.work_distance)
@@ -1095,6 +1109,9 @@ class _Planner:
         end = approach.end + self._time(0.2)
         self._emit("work_approach", NULL_LABEL, end, _HandsMotion(tuple(plans)), worker)
 
+        if self.rng.random() < self.c.discrete_work_probability:
+            self._discrete_work(held)
+            return
         duration = self._time(self._uniform(self.c.work_duration))
         kind = str(self.rng.choice(["stir", "twist", "scrub"], p=self.s.work_mix))
         speed = self._speed(self.c.work_peak_speed)
@@ -1137,6 +1154,29 @@ class _Planner:
         plans = [_STILL, _STILL]
         plans[worker] = _HandPlan((), osc)
         self._emit(f"work_{kind}", _fixed_label(held), duration, _HandsMotion(tuple(plans)), held)
+
+    def _discrete_work(self, held: Side) -> None:
+        """Discrete manipulation of the held object (``<held>_hand_fixed`` throughout): the
+        working hand makes 2-5 small moves to points within 6 cm of where it started
+        (a lid, a button, a label), each possibly with a wrist flick that the next move
+        undoes, with 0.1-0.5 s pauses between; the pauses are part of the work."""
+        worker = held.other
+        speed = self._speed(self.c.work_peak_speed)
+        moves, t = [], 0.0
+        offset, turned = np.zeros(3), np.zeros(3)
+        for _ in range(int(self.rng.integers(2, 6))):
+            target = self._axis((1.0, 1.0, 1.0)) * self.rng.uniform(0.0, 0.06)
+            flick = np.zeros(3)
+            if self.rng.random() < 0.5:
+                flick = self._axis((0.3, 0.3, 1.0)) * self.rng.uniform(0.5, 1.2)
+            dr = flick - turned  # undo the previous flick while making this one
+            move = self._move(target - offset, speed, t, dr, min_duration=0.15, angular_speed=6.0)
+            moves.append(move)
+            offset, turned = target, flick
+            t = move.end + self._time(self.rng.uniform(0.1, 0.5))
+        plans = [_STILL, _STILL]
+        plans[worker] = _HandPlan(tuple(moves))
+        self._emit("work_discrete", _fixed_label(held), t, _HandsMotion(tuple(plans)), held)
 
     def handover(self, giver: Side) -> None:
         """Pass an object from ``giver`` to the other hand: fast approach with a long
