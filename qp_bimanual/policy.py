@@ -347,12 +347,12 @@ class AssistancePolicy:
 
         Args:
             action: the recognised action label (SPEC section 2).
-            confidence: its calibrated probability p (1: a given action); gates the
-                mode and scales its weight (:class:`ConfidenceGate`).
             T_world_goal: (2, 4, 4) relative-mapped goals from the retargeter.
             T_world_ee: (2, 4, 4) current end-effector poses.
             hand_distance: operator hand distance d_t in robot units [m].
             dt: tick [s] (advances the blends).
+            confidence: the action's calibrated probability p (1: a given action); gates
+                the mode and scales its weight (:class:`ConfidenceGate`).
         """
         mode = self.mode_of(action)
         gate = self.config.confidence

@@ -4,7 +4,8 @@ split by operator, normalisation statistics, training chunks.
 Any SPEC section 9 file with a ``label`` column works. The operator of a file (for the
 disjoint-people split) is taken from the ``manifest.json`` that ``generate-data`` writes
 beside its files (``"operator_records": [{"id": ..., "file": ...}, ...]``) when there is
-one, and is the file's stem otherwise (one operator per file).
+one, as ``<folder>/operator_<id>`` (several generated folders number their operators from
+0 alike), and is the file's stem otherwise (one operator per file).
 """
 
 from __future__ import annotations
