@@ -119,7 +119,8 @@ def markdown(result: dict) -> str:
               "|---|---|---|---|---|"]  # fmt: skip
     for f in result["files"]:
         e = f["engagements"] or {}
-        err = (e.get("hand_error_mm") or {}).get("false_engaged", {}).get("median", math.nan)
+        false_engaged = (e.get("hand_error_mm") or {}).get("false_engaged") or {}
+        err = false_engaged.get("median", math.nan)
         lines.append(
             f"| {_short(f['file'])} | {e.get('engagements', 0)} | "
             f"{e.get('false_engagements', 0)} | {e.get('false_engagements_per_min', 0.0):.2f} | "

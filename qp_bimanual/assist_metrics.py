@@ -198,8 +198,8 @@ class EngagementMetrics:
             "false_engagements": self.false_engagements,
             "false_engagements_per_min": self.false_engagements / minutes,
             "false_engaged_ticks": len(self._false_error),
-            "hand_error_mm": {
-                "false_engaged": _summary(self._false_error),
-                "correct_mimicry": _summary(self._mimicry_error),
+            "hand_error_mm": {  # None where no tick of the kind occurred (JSON has no NaN)
+                "false_engaged": _summary(self._false_error) if self._false_error else None,
+                "correct_mimicry": (_summary(self._mimicry_error) if self._mimicry_error else None),
             },
         }

@@ -61,3 +61,26 @@ def ready_ee() -> np.ndarray:
     """(2, 4, 4) end-effector poses near the default robot's ready pose (identity
     rotations): the start a scenario's rule tests build their scenario from."""
     return EETick(0.0, (0.40, 0.135, 1.075), (0.40, -0.135, 1.075)).T_world_ee
+
+
+def random_lstm_weights(
+    seed: int,
+    n_features: int,
+    hidden: int | None = None,
+    input_scale: float = 0.5,
+    head_scale: float = 0.5,
+):
+    """Random LSTMWeights (hidden size default: the paper's 30) for classifier tests:
+    input and head weights ~ N(0, scale), recurrent ~ N(0, 0.3), biases ~ N(0, 0.1)."""
+    from qp_bimanual.actions import ACTION_LABELS
+    from qp_bimanual.classifier import HIDDEN_SIZE, LSTMWeights
+
+    rng = np.random.default_rng(seed)
+    h, c = hidden or HIDDEN_SIZE, len(ACTION_LABELS)
+    return LSTMWeights(
+        w_ih=rng.normal(0, input_scale, (4 * h, n_features)),
+        w_hh=rng.normal(0, 0.3, (4 * h, h)),
+        b=rng.normal(0, 0.1, 4 * h),
+        w_out=rng.normal(0, head_scale, (c, h)),
+        b_out=rng.normal(0, 0.1, c),
+    )

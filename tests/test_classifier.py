@@ -7,13 +7,13 @@ import json
 
 import numpy as np
 import pytest
+from conftest import random_lstm_weights
 
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier import (
     CHECKPOINT_FORMAT,
     HIDDEN_SIZE,
     ActionClassifier,
-    LSTMWeights,
     ModelCheckpoint,
     classify_sequence,
     load_checkpoint,
@@ -24,15 +24,9 @@ from qp_bimanual.features import N_FEATURES, FeatureConfig
 
 
 def _random_checkpoint(seed: int = 0, window: int = 25) -> ModelCheckpoint:
-    rng = np.random.default_rng(seed)
-    h, f, c = HIDDEN_SIZE, N_FEATURES, len(ACTION_LABELS)
-    weights = LSTMWeights(
-        w_ih=rng.normal(0, 0.5, (4 * h, f)),
-        w_hh=rng.normal(0, 0.3, (4 * h, h)),
-        b=rng.normal(0, 0.1, 4 * h),
-        w_out=rng.normal(0, 0.5, (c, h)),
-        b_out=rng.normal(0, 0.1, c),
-    )
+    f = N_FEATURES
+    weights = random_lstm_weights(seed, f)
+    rng = np.random.default_rng(seed + 1)
     return ModelCheckpoint(
         weights=weights,
         feature_mean=rng.normal(0, 0.1, f),

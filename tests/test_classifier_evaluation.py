@@ -10,9 +10,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import random_lstm_weights
 
 from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX, NULL_LABEL
-from qp_bimanual.classifier import LSTMWeights, ModelCheckpoint
+from qp_bimanual.classifier import ModelCheckpoint
 from qp_bimanual.classifier.dataset import (
     UNLABELLED,
     LabelledSequence,
@@ -43,15 +44,8 @@ RECORDING_S = 20.0  # [s] per simulated recording
 def _tiny_checkpoint(seed: int = 2, window: int = 10) -> ModelCheckpoint:
     """A random 8-unit model (seed 2 gets ~12 % of the test data's core samples right
     and catches onsets, so the latency and accuracy comparisons are not all NaN / 0)."""
-    rng = np.random.default_rng(seed)
-    h, f, c = HIDDEN, N_FEATURES, len(ACTION_LABELS)
-    weights = LSTMWeights(
-        w_ih=rng.normal(0, 0.8, (4 * h, f)),
-        w_hh=rng.normal(0, 0.3, (4 * h, h)),
-        b=rng.normal(0, 0.1, 4 * h),
-        w_out=rng.normal(0, 1.5, (c, h)),
-        b_out=rng.normal(0, 0.1, c),
-    )
+    f = N_FEATURES
+    weights = random_lstm_weights(seed, f, HIDDEN, input_scale=0.8, head_scale=1.5)
     return ModelCheckpoint(
         weights=weights,
         feature_mean=np.zeros(f),

@@ -7,10 +7,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import random_lstm_weights
 from scipy.spatial.transform import Rotation
 
 from qp_bimanual.actions import ACTION_LABELS
-from qp_bimanual.classifier import HIDDEN_SIZE, LSTMWeights, ModelCheckpoint, load_checkpoint
+from qp_bimanual.classifier import ModelCheckpoint, load_checkpoint
 from qp_bimanual.classifier.augment import AugmentConfig, mirror_label, transform_trajectory
 from qp_bimanual.classifier.checkpoint import FORMAT_1
 from qp_bimanual.classifier.dataset import sequence_from_trajectory
@@ -126,15 +127,8 @@ def test_augmentation_config_is_validated() -> None:
 
 
 def _checkpoint(features: FeatureConfig = INVARIANT, seed: int = 0) -> ModelCheckpoint:
-    rng = np.random.default_rng(seed)
-    h, f, c = HIDDEN_SIZE, features.n_features, len(ACTION_LABELS)
-    weights = LSTMWeights(
-        w_ih=rng.normal(0, 0.5, (4 * h, f)),
-        w_hh=rng.normal(0, 0.3, (4 * h, h)),
-        b=rng.normal(0, 0.1, 4 * h),
-        w_out=rng.normal(0, 2.0, (c, h)),
-        b_out=rng.normal(0, 0.1, c),
-    )
+    f = features.n_features
+    weights = random_lstm_weights(seed, f, head_scale=2.0)
     return ModelCheckpoint(
         weights, np.zeros(f), np.ones(f), window=10, feature_config=features, temperature=1.5
     )
