@@ -55,7 +55,6 @@ These are simulated operators, not people; nothing generated here is a human-sub
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
@@ -71,8 +70,9 @@ from scipy.special import betainc
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.input.operator_dataset import MANIFEST_NAME, class_counts, write_operator_dataset
 from qp_bimanual.input.sources import ReplaySource
-from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
+from qp_bimanual.input.trajectory_file import HandTrajectory
 
 __all__ = [
     "MANIFEST_NAME",
@@ -85,8 +85,6 @@ __all__ = [
     "generate_dataset",
 ]
 
-MANIFEST_NAME = "manifest.json"
-"""File name of the JSON manifest :func:`generate_dataset` writes beside the CSVs."""
 
 _OUT = np.array([1.0, -1.0])  # sign of "away from the midline" along y, indexed by Side
 _FIXED = "fixed_offset"
@@ -1872,15 +1870,6 @@ class SimulatedOperatorSource(ReplaySource):
         return self.operator.style
 
 
-def class_counts(labels: tuple[str | None, ...] | list[str]) -> dict[str, int]:
-    """Samples per label, in ACTION_LABELS order (every label present, possibly 0)."""
-    counts = dict.fromkeys(ACTION_LABELS, 0)
-    for label in labels:
-        if label is not None:
-            counts[label] += 1
-    return counts
-
-
 def generate_dataset(
     out_dir: str | os.PathLike[str],
     operators: int,
@@ -1903,56 +1892,17 @@ def generate_dataset(
     Returns:
         The CSV paths, in operator order (the manifest is ``out_dir / MANIFEST_NAME``).
     """
-    if isinstance(operators, bool) or not isinstance(operators, (int, np.integer)):
-        raise ConfigError(f"operators must be a positive integer, got {operators!r}")
-    if operators < 1:
-        raise ConfigError(f"operators must be a positive integer, got {operators!r}")
-    minutes = _check_positive("minutes", minutes)
-    seed = _check_seed(seed)
-    rate = _check_positive("rate_hz", rate_hz)
     config = config if config is not None else GeneratorConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths: list[Path] = []
-    records: list[dict[str, object]] = []
-    totals = dict.fromkeys(ACTION_LABELS, 0)
-    for i in range(int(operators)):
-        seq = np.random.SeedSequence([seed, i])
-        style_seq, motion_seq = seq.spawn(2)
-        style = OperatorStyle.sample(np.random.default_rng(style_seq), config)
-        op_seed = int(motion_seq.generate_state(1)[0])
-        operator = SimulatedOperator(style, op_seed, config)
-        traj = operator.generate(60.0 * minutes, rate, jitter, drop_probability)
-        path = out / f"operator_{i:03d}.csv"
-        write_trajectory(path, traj)
-        counts = class_counts(traj.labels or ())
-        for label, k in counts.items():
-            totals[label] += k
-        paths.append(path)
-        records.append(
-            {
-                "id": i,
-                "file": path.name,
-                "seed": op_seed,
-                "style": style.to_dict(),
-                "duration_s": 60.0 * minutes,
-                "rate_hz": rate,
-                "samples": len(traj),
-                "class_counts": counts,
-            }
+
+    def draw(rng, motion_seed, duration, rate, jitter, drop):
+        style = OperatorStyle.sample(rng, config)
+        trajectory = SimulatedOperator(style, motion_seed, config).generate(
+            duration, rate, jitter, drop
         )
-    manifest = {
-        "generator": "qp_bimanual.input.simulated_operator",
-        "seed": seed,
-        "operators": int(operators),
-        "minutes": minutes,
-        "rate_hz": rate,
-        "jitter": jitter,
-        "drop_probability": drop_probability,
-        "labels": list(ACTION_LABELS),
-        "config": asdict(config),
-        "class_counts": totals,
-        "operator_records": records,
-    }
-    (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-    return paths
+        return style.to_dict(), trajectory
+
+    header = {"family": "A", "generator": "qp_bimanual.input.simulated_operator",
+              "config": asdict(config)}  # fmt: skip
+    return write_operator_dataset(
+        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability, draw, header
+    )

@@ -109,7 +109,6 @@ deterministic, and :func:`generate_dataset_b` draws operator i's style from
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Sequence
@@ -122,11 +121,15 @@ from scipy.spatial.transform import Rotation
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
+from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
+    MANIFEST_NAME,
+    class_counts,
+    write_operator_dataset,
+)
+from qp_bimanual.input.trajectory_file import HandTrajectory
 
 MIN_JERK_PEAK = 1.875
 """Peak speed of a rest-to-rest minimum-jerk movement, in units of D/T."""
-MANIFEST_NAME = "manifest.json"
 FAMILY = "B"
 GENERATOR = "via_point"
 
@@ -1541,13 +1544,6 @@ def _continuous(q: np.ndarray) -> np.ndarray:
 # Dataset writer
 
 
-def class_counts(labels: Sequence[str | None]) -> dict[str, int]:
-    """Samples per label, in :data:`ACTION_LABELS` order."""
-    values, counts = np.unique(np.array([str(lb) for lb in labels]), return_counts=True)
-    found = dict(zip(values.tolist(), counts.tolist()))
-    return {label: int(found.get(label, 0)) for label in ACTION_LABELS}
-
-
 def generate_dataset_b(
     out_dir: str | os.PathLike[str],
     operators: int,
@@ -1565,62 +1561,16 @@ def generate_dataset_b(
     operator (id, file, seed, style, duration_s, rate_hz, samples, class_counts) and the
     totals. Returns the CSV paths in operator order.
     """
-    if isinstance(operators, bool) or not isinstance(operators, (int, np.integer)) or operators < 1:
-        raise ConfigError(f"operators must be a positive integer, got {operators!r}")
-    minutes = _check_positive("minutes", minutes)
-    seed = _check_seed(seed)
-    rate = _check_positive("rate_hz", rate_hz)
     config = config if config is not None else ViaPointConfig()
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    paths: list[Path] = []
-    records: list[dict[str, object]] = []
-    totals = dict.fromkeys(ACTION_LABELS, 0)
-    for i in range(int(operators)):
-        style_seq, motion_seq = np.random.SeedSequence([seed, i]).spawn(2)
-        style = draw_style(config, np.random.default_rng(style_seq))
-        motion_seed = int(motion_seq.generate_state(1)[0])
-        traj = ViaPointOperator(style, motion_seed, config).generate(
-            minutes * 60.0, rate, jitter, drop_probability
+
+    def draw(rng, motion_seed, duration, rate, jitter, drop):
+        style = draw_style(config, rng)
+        trajectory = ViaPointOperator(style, motion_seed, config).generate(
+            duration, rate, jitter, drop
         )
-        path = out / f"operator_{i:03d}.csv"
-        write_trajectory(path, traj)
-        counts = class_counts(traj.labels or ())
-        for label, n in counts.items():
-            totals[label] += n
-        records.append(
-            {
-                "id": i,
-                "file": path.name,
-                "seed": motion_seed,
-                "style": style.as_record(),
-                "duration_s": minutes * 60.0,
-                "rate_hz": rate,
-                "samples": len(traj),
-                "class_counts": counts,
-            }
-        )
-        paths.append(path)
-    samples = sum(totals.values())
-    manifest = {
-        "family": FAMILY,
-        "generator": GENERATOR,
-        "seed": seed,
-        "operators": int(operators),
-        "minutes": minutes,
-        "rate_hz": rate,
-        "jitter": float(jitter),
-        "drop_probability": float(drop_probability),
-        "labels": list(ACTION_LABELS),
-        "config": config.as_record(),
-        "operator_records": records,
-        "totals": {
-            "operators": int(operators),
-            "samples": samples,
-            "duration_s": minutes * 60.0 * int(operators),
-            "class_counts": totals,
-            "class_shares": {k: (v / samples if samples else 0.0) for k, v in totals.items()},
-        },
-    }
-    (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
-    return paths
+        return style.as_record(), trajectory
+
+    header = {"family": FAMILY, "generator": GENERATOR, "config": config.as_record()}
+    return write_operator_dataset(
+        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability, draw, header
+    )
