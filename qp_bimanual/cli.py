@@ -410,21 +410,27 @@ def cmd_modes(args: argparse.Namespace) -> int:
     return 0 if targets_met(results) else 1
 
 
-def cmd_generate_data(args: argparse.Namespace) -> int:
-    if args.family == "b":
-        from qp_bimanual.input.via_point_operator import (
-            MANIFEST_NAME,
-            ViaPointConfig,
-            generate_dataset_b,
-        )
+def _noise_scaled(config_type: type, lo: float, hi: float):
+    """Family B's or C's config with the low and high ends of its tremor and drift ranges
+    multiplied by ``lo`` and ``hi`` (their still-hand operators stay still)."""
+    base = config_type()
+    return config_type(
+        tremor_rms_m=(base.tremor_rms_m[0] * lo, base.tremor_rms_m[1] * hi),
+        drift_rms_m=(base.drift_rms_m[0] * lo, base.drift_rms_m[1] * hi),
+    )
 
-        lo, hi = args.noise_scale
-        base = ViaPointConfig()
-        config_b = ViaPointConfig(
-            tremor_rms_m=(base.tremor_rms_m[0] * lo, base.tremor_rms_m[1] * hi),
-            drift_rms_m=(base.drift_rms_m[0] * lo, base.drift_rms_m[1] * hi),
-        )
-        paths = generate_dataset_b(
+
+def cmd_generate_data(args: argparse.Namespace) -> int:
+    from qp_bimanual.input.operator_dataset import MANIFEST_NAME
+
+    if args.family in ("b", "c"):
+        if args.family == "b":
+            from qp_bimanual.input.via_point_operator import ViaPointConfig as Config
+            from qp_bimanual.input.via_point_operator import generate_dataset_b as write
+        else:
+            from qp_bimanual.input.feedback_operator import FeedbackConfig as Config
+            from qp_bimanual.input.feedback_operator import generate_dataset_c as write
+        paths = write(
             args.out,
             args.operators,
             args.minutes,
@@ -432,14 +438,10 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
             args.rate,
             args.jitter,
             args.drop,
-            config_b,
+            _noise_scaled(Config, *args.noise_scale),
         )
     else:
-        from qp_bimanual.input.simulated_operator import (
-            MANIFEST_NAME,
-            GeneratorConfig,
-            generate_dataset,
-        )
+        from qp_bimanual.input.simulated_operator import GeneratorConfig, generate_dataset
 
         config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
         paths = generate_dataset(
@@ -465,7 +467,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     from qp_bimanual.classifier.augment import AugmentConfig, augment_sequences
     from qp_bimanual.classifier.dataset import (
         files_with_operators,
-        sequence_from_trajectory,
+        sequences_from_trajectories,
         split_by_operator,
     )
     from qp_bimanual.classifier.evaluate import evaluate_sequences
@@ -474,15 +476,17 @@ def cmd_train(args: argparse.Namespace) -> int:
     from qp_bimanual.input.trajectory_file import read_trajectory
 
     feature_config = FeatureConfig(args.dominant, feature_set=args.features)
-    augment = AugmentConfig(copies=args.augment)
+    augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
     trajectories = {
         str(path): (read_trajectory(path), operator)
         for path, operator in files_with_operators(args.data)
     }
-    sequences = [
-        sequence_from_trajectory(traj, op, args.rate, feature_config, name)
-        for name, (traj, op) in trajectories.items()
-    ]
+    sequences = sequences_from_trajectories(
+        [(traj, op, name) for name, (traj, op) in trajectories.items()],
+        args.rate,
+        feature_config,
+        args.jobs,
+    )
     train_set, validation, test = split_by_operator(
         sequences, args.validation_fraction, args.test_fraction, seed=args.seed
     )
@@ -494,6 +498,7 @@ def cmd_train(args: argparse.Namespace) -> int:
             args.rate,
             feature_config,
             args.seed,
+            args.jobs,
         )
     config = TrainConfig(
         epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=args.rate, threads=args.threads
@@ -529,7 +534,7 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
     from qp_bimanual.input.trajectory_file import read_trajectory
 
     checkpoint = load_checkpoint(args.model or DEFAULT_MODEL)
-    sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config)
+    sequences = load_sequences(args.paths, checkpoint.rate_hz, checkpoint.feature_config, args.jobs)
     metrics = ev.evaluate_recordings(checkpoint, sequences, args.switch_margin, args.by_file)
     metrics["model"] = str(args.model or DEFAULT_MODEL)
     if args.sweep:
@@ -715,11 +720,12 @@ def build_parser() -> argparse.ArgumentParser:
     gd.add_argument("--operators", type=int, required=True, help="simulated people")
     gd.add_argument(
         "--family",
-        choices=("a", "b"),
+        choices=("a", "b", "c"),
         default="a",
         help="simulated-operator family: a = beta submovements and a macro grammar "
         "(default), b = minimum-jerk via points and an activity script "
-        "(qp_bimanual.input.via_point_operator)",
+        "(qp_bimanual.input.via_point_operator), c = stochastic optimal feedback control "
+        "and a semi-Markov task grammar (qp_bimanual.input.feedback_operator)",
     )
     gd.add_argument("--minutes", type=float, default=3.0, help="per operator (default 3)")
     gd.add_argument("--seed", type=int, default=0)
@@ -732,7 +738,8 @@ def build_parser() -> argparse.ArgumentParser:
         metavar=("LO", "HI"),
         help="per-operator multiplier range of tremor and rotation noise (default 1 1); "
         "with --family b, LO and HI multiply the low and high ends of family B's tremor "
-        "(0-4 mm RMS) and drift (0-3 mm) ranges, so its still-hand operators stay still",
+        "(0-4 mm RMS) and drift (0-3 mm) ranges, so its still-hand operators stay still; "
+        "with --family c, the same for family C's tremor and drift ranges",
     )
     gd.add_argument(
         "--jitter", type=float, default=0.0, help="timestamp noise std, fraction of the period"
@@ -762,7 +769,18 @@ def build_parser() -> argparse.ArgumentParser:
         help="augmented copies per training recording: position scale x0.5-2, tempo "
         "x0.5-2, mirrored half the time (default 1; 0: none)",
     )
+    tr.add_argument(
+        "--sympathetic",
+        type=float,
+        default=0.5,
+        metavar="P",
+        help="probability that an augmented copy's holding hand moves with the working hand "
+        "(mirror movement, gain 0-0.3; default 0.5; 0: off)",
+    )
     tr.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    tr.add_argument(
+        "--jobs", type=int, default=2, help="processes computing the features (default 2)"
+    )
     tr.add_argument(
         "--rate",
         type=float,
@@ -787,6 +805,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--timelines", type=int, default=2, help="recordings to plot (default 2)")
     ev.add_argument(
         "--by-file", action="store_true", help="per-recording table (JSON key 'by_file')"
+    )
+    ev.add_argument(
+        "--jobs", type=int, default=2, help="processes computing the features (default 2)"
     )
     ev.add_argument(
         "--sweep",

@@ -91,26 +91,44 @@ def test_tiny_training_run_learns_above_chance() -> None:
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
 
 
-@pytest.mark.parametrize(("family", "rate"), [("a", 100.0), ("a", 50.0), ("b", 100.0)])
+@pytest.mark.parametrize(
+    ("family", "rate"), [("a", 100.0), ("a", 50.0), ("b", 100.0), ("c", 100.0)]
+)
 def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, rate) -> None:
     """The default model ships with the package, is self-describing (invariant features,
-    calibrated) and recognises the actions of simulated operators of both families that
+    calibrated) and recognises the actions of simulated operators of every family that
     it has never seen, at its own rate and at half of it (loose bound on 2 minutes of
     data: docs/classifier has the real scores)."""
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.input import generate_dataset, generate_dataset_b
+    from qp_bimanual.input import generate_dataset, generate_dataset_b, generate_dataset_c
 
     checkpoint = load_checkpoint(DEFAULT_MODEL)
     assert checkpoint.feature_config.feature_set == "invariant"
     assert checkpoint.temperature != 1.0  # calibrated on validation operators
     assert checkpoint.metrics["test"]["core_accuracy"] >= 0.94
-    write = generate_dataset if family == "a" else generate_dataset_b
+    write = {"a": generate_dataset, "b": generate_dataset_b, "c": generate_dataset_c}[family]
     write(tmp_path, operators=2, minutes=1.0, seed=12345, rate_hz=rate)
     sequences = load_sequences([tmp_path], checkpoint.rate_hz, checkpoint.feature_config)
     metrics = evaluate_sequences(checkpoint, sequences)
     assert metrics["core_accuracy"] > 0.9, metrics["core_accuracy"]
     assert metrics["calibration"]["ece"] < 0.1
+
+
+def test_features_on_worker_processes_equal_the_serial_ones(tmp_path) -> None:
+    """Feature extraction on 2 processes gives the serial result, in the same order."""
+    from qp_bimanual.classifier.dataset import load_sequences
+    from qp_bimanual.input import generate_dataset
+
+    generate_dataset(tmp_path, operators=3, minutes=0.2, seed=7, rate_hz=60.0)
+    serial = load_sequences([tmp_path], 100.0)
+    parallel = load_sequences([tmp_path], 100.0, jobs=2)
+    assert [s.name for s in parallel] == [s.name for s in serial]
+    for a, b in zip(serial, parallel, strict=True):
+        np.testing.assert_array_equal(a.features, b.features)
+        np.testing.assert_array_equal(a.labels, b.labels)
+    with pytest.raises(ConfigError, match="jobs"):
+        load_sequences([tmp_path], 100.0, jobs=0)
 
 
 def test_unlabelled_data_is_refused_clearly() -> None:

@@ -124,6 +124,42 @@ def test_augmentation_config_is_validated() -> None:
         AugmentConfig(position_scale=(2.0, 1.0))
     with pytest.raises(ConfigError, match="copies"):
         AugmentConfig(copies=-1)
+    with pytest.raises(ConfigError, match="sympathetic_gain"):
+        AugmentConfig(sympathetic_gain=(0.2, 1.5))
+    with pytest.raises(ConfigError, match="sympathetic_probability"):
+        AugmentConfig(sympathetic_probability=-0.1)
+
+
+def test_sympathetic_movement_follows_the_working_hand_only_in_holds() -> None:
+    """With gain k the holding hand moves by k × the working hand's mirrored displacement
+    during each hold run, and outside holds (after a 0.5 s fade) nothing moves."""
+    trajectory = _operator(120.0, seed=5)
+    labels = np.array(trajectory.labels)
+    k = 0.25
+    moved = transform_trajectory(trajectory, sympathetic_gain=k)
+    delta = moved.position - trajectory.position
+    held_runs = 0
+    for side in (Side.LEFT, Side.RIGHT):
+        in_hold = labels == f"{side.label}_hand_fixed"
+        assert in_hold.any()
+        starts = np.flatnonzero(in_hold & ~np.r_[False, in_hold[:-1]])
+        for i in starts:
+            j = i
+            while j < len(labels) and labels[j] == labels[i]:
+                j += 1
+            work = trajectory.position[i:j, side.other] - trajectory.position[i, side.other]
+            np.testing.assert_allclose(delta[i:j, side], k * work * [1.0, -1.0, 1.0], atol=1e-12)
+            held_runs += 1
+        assert np.abs(delta[:, side.other][in_hold]).max() == 0.0  # the worker is untouched
+    assert held_runs >= 2
+    fixed = np.char.endswith(labels.astype(str), "_hand_fixed")
+    after = np.zeros_like(fixed)
+    for i in np.flatnonzero(fixed):
+        after |= (trajectory.t > trajectory.t[i]) & (trajectory.t - trajectory.t[i] < 0.5)
+    untouched = ~fixed & ~after
+    assert untouched.sum() > 0.3 * len(labels)
+    assert np.abs(delta[untouched]).max() == 0.0
+    assert np.abs(delta).max() > 0.01  # the work moved the holding hand by > 1 cm somewhere
 
 
 def _checkpoint(features: FeatureConfig = INVARIANT, seed: int = 0) -> ModelCheckpoint:

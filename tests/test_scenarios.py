@@ -214,3 +214,56 @@ def test_a_task_outside_the_operators_reach_is_a_clear_error(capsys) -> None:
     err = capsys.readouterr().err
     assert "scenario plates" in err and "task step" in err and "reach" in err
     assert pose(0, 0, 0).shape == (4, 4)
+
+
+def _runs(labels: list[str], label: str) -> list[tuple[int, int]]:
+    """[start, end) index runs of ``label``."""
+    out, i, n = [], 0, len(labels)
+    while i < n:
+        if labels[i] != label:
+            i += 1
+            continue
+        j = i
+        while j < n and labels[j] == label:
+            j += 1
+        out.append((i, j))
+        i = j
+    return out
+
+
+@pytest.mark.parametrize("name", ["trash_bin", "open_bottle", "plates", "cups", "breakfast"])
+def test_scenario_labels_follow_the_labelling_standard(name) -> None:
+    """docs/classifier/labelling.md, measured on each scenario's operator motion: a
+    seeking hand moves while the other stays still; a held hand moves far less than the
+    working one; a carry keeps the hands' distance while the pair moves; a handover ends
+    with the hands farther apart than at contact."""
+    robot = load_robot("qpb-torso")
+    scenario = scenario_class(name)(ready_ee(), robot.description.R_world_tracking, 1.0, seed=0)
+    trajectory = scenario.trajectory
+    labels, p = list(trajectory.labels), trajectory.position
+
+    def travel(side: Side, i: int, j: int) -> float:
+        return float(np.max(np.linalg.norm(p[i:j, side] - p[i, side], axis=1)))
+
+    checked = 0
+    for side in (Side.LEFT, Side.RIGHT):
+        for i, j in _runs(labels, f"{side.label}_hand_seeking"):
+            other = travel(side.other, i, j)
+            assert other < 0.02, (name, "other hand moved in a seek", i)
+            assert travel(side, i, j) > max(3.0 * other, 0.03), (name, "no reach", i)
+            checked += 1
+        for i, j in _runs(labels, f"{side.label}_hand_fixed"):
+            worker, held = travel(side.other, i, j), travel(side, i, j)
+            assert held < 0.25 * worker + 0.005, (name, "held hand moved", i, held, worker)
+            checked += 1
+    for i, j in _runs(labels, "fixed_offset"):
+        gap = np.linalg.norm(p[i:j, 0] - p[i:j, 1], axis=1)
+        centre = p[i:j].mean(axis=1)
+        assert np.ptp(gap) < 0.02, (name, "hands not rigid in a carry", i)
+        assert np.max(np.linalg.norm(centre - centre[0], axis=1)) > 0.05, (name, "no carry", i)
+        checked += 1
+    for i, j in _runs(labels, "self_handover"):
+        gap = np.linalg.norm(p[i:j, 0] - p[i:j, 1], axis=1)
+        assert gap[-1] > gap.min() + 0.05, (name, "handover does not end apart", i)
+        checked += 1
+    assert checked > 0

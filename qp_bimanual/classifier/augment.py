@@ -11,7 +11,14 @@ Each augmented copy of a recording applies, with a fresh draw per copy:
 * **mirror** with probability ``mirror_probability``: the left and right hands swap and
   the motion is reflected about the sagittal (x–z) plane, p' = M p with M = diag(1, −1, 1)
   and R' = M R M, i.e. q' = (−x, y, −z, w); labels swap ``right_*`` ↔ ``left_*``. A
-  right-handed operator becomes a left-handed one doing the mirrored task.
+  right-handed operator becomes a left-handed one doing the mirrored task;
+* **sympathetic movement** of a holding hand with probability
+  ``sympathetic_probability``: gain k_s ~ uniform(``sympathetic_gain``), the holding hand
+  displaced by k_s times the working hand's displacement mirrored about the midline,
+  during the recording's ``*_hand_fixed`` runs
+  (:func:`qp_bimanual.input.mirror_movement.add_mirror_movement`). People's holding hands
+  follow their working hands a little (mirror movements); without this, a model learns
+  that a hold needs a perfectly still hand.
 
 Positions, quaternions and labels stay consistent, so a copy is a valid recording of a
 different (simulated) person; features are computed from it as from any file. The
@@ -27,9 +34,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qp_bimanual.classifier.dataset import LabelledSequence, sequence_from_trajectory
+from qp_bimanual.classifier.dataset import LabelledSequence, sequences_from_trajectories
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import FeatureConfig
+from qp_bimanual.input.mirror_movement import add_mirror_movement
 from qp_bimanual.input.trajectory_file import HandTrajectory
 
 _MIRROR = np.array([1.0, -1.0, 1.0])  # reflection about the x–z plane, on positions
@@ -55,12 +63,16 @@ class AugmentConfig:
         position_scale: (lo, hi) of k_p, drawn log-uniformly [-].
         time_scale: (lo, hi) of k_t, drawn log-uniformly [-].
         mirror_probability: P(a copy is mirrored) [-].
+        sympathetic_probability: P(a copy's holding hands move with the working hand) [-].
+        sympathetic_gain: (lo, hi) of that movement's gain k_s, drawn uniformly [-].
     """
 
     copies: int = 1
     position_scale: tuple[float, float] = (0.5, 2.0)
     time_scale: tuple[float, float] = (0.5, 2.0)
     mirror_probability: float = 0.5
+    sympathetic_probability: float = 0.5
+    sympathetic_gain: tuple[float, float] = (0.0, 0.3)
 
     def __post_init__(self) -> None:
         if isinstance(self.copies, bool) or not isinstance(self.copies, int) or self.copies < 0:
@@ -69,8 +81,14 @@ class AugmentConfig:
             lo, hi = getattr(self, name)
             if not (math.isfinite(lo) and math.isfinite(hi) and 0 < lo <= hi):
                 raise ConfigError(f"AugmentConfig.{name} must be 0 < lo <= hi, got {(lo, hi)}")
-        if not 0.0 <= self.mirror_probability <= 1.0:
-            raise ConfigError("AugmentConfig.mirror_probability must be in [0, 1]")
+        for name in ("mirror_probability", "sympathetic_probability"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ConfigError(f"AugmentConfig.{name} must be in [0, 1]")
+        lo, hi = self.sympathetic_gain
+        if not (math.isfinite(lo) and math.isfinite(hi) and 0 <= lo <= hi <= 1):
+            raise ConfigError(
+                f"AugmentConfig.sympathetic_gain must be 0 <= lo <= hi <= 1, got {(lo, hi)}"
+            )
 
 
 def transform_trajectory(
@@ -78,17 +96,24 @@ def transform_trajectory(
     position_scale: float = 1.0,
     time_scale: float = 1.0,
     mirror: bool = False,
+    sympathetic_gain: float = 0.0,
 ) -> HandTrajectory:
     """The recording with valid hand positions scaled about c, the centroid of both hands'
-    valid positions, p' = c + k_p (p − c), times t' = t₀ + k_t (t − t₀), and optionally
-    mirrored (module docstring). k = 1 leaves positions / times exactly as they are. The
-    features are translation-invariant, so c only keeps the hands in a plausible
-    workspace."""
+    valid positions, p' = c + k_p (p − c), times t' = t₀ + k_t (t − t₀), optionally with
+    holding hands' sympathetic movement of gain k_s and mirrored (module docstring).
+    k = 1 (k_s = 0) leaves positions / times exactly as they are. The features are
+    translation-invariant, so c only keeps the hands in a plausible workspace."""
     for name, value in (("position_scale", position_scale), ("time_scale", time_scale)):
         if not (np.isfinite(value) and value > 0):
             raise ConfigError(f"{name} must be a finite number > 0, got {value!r}")
+    if not (np.isfinite(sympathetic_gain) and 0.0 <= sympathetic_gain <= 1.0):
+        raise ConfigError(f"sympathetic_gain must be in [0, 1], got {sympathetic_gain!r}")
     t, position = trajectory.t.copy(), trajectory.position.copy()
     quaternion, valid, labels = trajectory.quaternion.copy(), trajectory.valid, trajectory.labels
+    if sympathetic_gain > 0.0:
+        moved = HandTrajectory(t, position, quaternion, valid, labels, trajectory.path)
+        add_mirror_movement(moved, sympathetic_gain)  # in place
+        position = moved.position
     if time_scale != 1.0:
         t = t[0] + time_scale * (t - t[0])
     if position_scale != 1.0:
@@ -107,16 +132,27 @@ def augmented_copies(
     trajectory: HandTrajectory, config: AugmentConfig, rng: np.random.Generator
 ) -> list[tuple[HandTrajectory, dict[str, float]]]:
     """``config.copies`` augmented copies of one recording, each with its draw
-    (``position_scale``, ``time_scale``, ``mirror``)."""
+    (``position_scale``, ``time_scale``, ``mirror``, ``sympathetic_gain``)."""
     out = []
     for _ in range(config.copies):
         draw = {
             "position_scale": _log_uniform(rng, config.position_scale),
             "time_scale": _log_uniform(rng, config.time_scale),
             "mirror": float(rng.random() < config.mirror_probability),
+            # no draw at probability 0, so such copies equal those made before this option
+            "sympathetic_gain": (
+                float(rng.uniform(*config.sympathetic_gain))
+                if config.sympathetic_probability > 0.0
+                and rng.random() < config.sympathetic_probability
+                else 0.0
+            ),
         }
         copy = transform_trajectory(
-            trajectory, draw["position_scale"], draw["time_scale"], bool(draw["mirror"])
+            trajectory,
+            draw["position_scale"],
+            draw["time_scale"],
+            bool(draw["mirror"]),
+            draw["sympathetic_gain"],
         )
         out.append((copy, draw))
     return out
@@ -134,15 +170,16 @@ def augment_sequences(
     rate_hz: float,
     feature_config: FeatureConfig,
     seed: int = 0,
+    jobs: int = 1,
 ) -> list[LabelledSequence]:
     """``config.copies`` augmented copies of each sequence (its recording looked up in
     ``trajectories`` by the sequence's name), as sequences of the same operator (so a
-    split by operator stays disjoint); the draws are seeded by ``seed``."""
+    split by operator stays disjoint); the draws are seeded by ``seed``, the features
+    computed on ``jobs`` processes."""
     rng = np.random.default_rng(seed)
-    out = []
+    items = []
     for s in sequences:
         for k, (copy, draw) in enumerate(augmented_copies(trajectories[s.name], config, rng)):
             tag = ",".join(f"{key}={value:.3g}" for key, value in draw.items())
-            name = f"{s.name}#aug{k}({tag})"
-            out.append(sequence_from_trajectory(copy, s.operator, rate_hz, feature_config, name))
-    return out
+            items.append((copy, s.operator, f"{s.name}#aug{k}({tag})"))
+    return sequences_from_trajectories(items, rate_hz, feature_config, jobs)

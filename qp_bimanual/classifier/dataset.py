@@ -151,19 +151,50 @@ def files_with_operators(paths: Iterable[str | Path]) -> list[tuple[Path, str]]:
     return out
 
 
+def _sequence_of(
+    item: tuple[HandTrajectory, str, str], rate_hz: float, feature_config: FeatureConfig | None
+) -> LabelledSequence:
+    trajectory, operator, name = item
+    return sequence_from_trajectory(trajectory, operator, rate_hz, feature_config, name)
+
+
+def sequences_from_trajectories(
+    items: Sequence[tuple[HandTrajectory, str, str]],
+    rate_hz: float,
+    feature_config: FeatureConfig | None = None,
+    jobs: int = 1,
+) -> list[LabelledSequence]:
+    """:func:`sequence_from_trajectory` of each (trajectory, operator, name), in order.
+    ``jobs`` > 1 computes them in that many worker processes: the feature streams are
+    sequential Python per recording, so recordings are what parallelises."""
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs must be an integer >= 1, got {jobs!r}")
+    if jobs == 1 or len(items) < 2:
+        return [_sequence_of(item, rate_hz, feature_config) for item in items]
+    from concurrent.futures import ProcessPoolExecutor
+    from itertools import repeat
+
+    chunk = max(1, len(items) // (4 * jobs))
+    with ProcessPoolExecutor(jobs) as pool:
+        mapped = pool.map(
+            _sequence_of, items, repeat(rate_hz), repeat(feature_config), chunksize=chunk
+        )
+        return list(mapped)
+
+
 def load_sequences(
     paths: Iterable[str | Path],
     rate_hz: float,
     feature_config: FeatureConfig | None = None,
+    jobs: int = 1,
 ) -> list[LabelledSequence]:
     """Read labelled recordings (files or folders) into feature sequences on the
-    ``rate_hz`` model clock."""
-    return [
-        sequence_from_trajectory(
-            read_trajectory(path), operator, rate_hz, feature_config, str(path)
-        )
+    ``rate_hz`` model clock (features on ``jobs`` processes)."""
+    items = [
+        (read_trajectory(path), operator, str(path))
         for path, operator in files_with_operators(paths)
     ]
+    return sequences_from_trajectories(items, rate_hz, feature_config, jobs)
 
 
 def split_by_operator(

@@ -1,8 +1,14 @@
-"""Hand input: trajectory files (SPEC section 9), file replay, and two independently
+"""Hand input: trajectory files (SPEC section 9), file replay, and three independently
 designed families of simulated operators (labelled, human-like motion for the demo,
-training, evaluation and scenarios): family A (:mod:`.simulated_operator`) and family B
-(:mod:`.via_point_operator`)."""
+training, evaluation and scenarios): family A (:mod:`.simulated_operator`), family B
+(:mod:`.via_point_operator`) and family C (:mod:`.feedback_operator`, stochastic optimal
+feedback control)."""
 
+from qp_bimanual.input.feedback_operator import (
+    FeedbackConfig,
+    FeedbackOperator,
+    generate_dataset_c,
+)
 from qp_bimanual.input.simulated_operator import (
     GeneratorConfig,
     OperatorStyle,
@@ -32,6 +38,9 @@ from qp_bimanual.input.via_point_operator import (
 )
 
 __all__ = [
+    "FeedbackConfig",
+    "FeedbackOperator",
+    "generate_dataset_c",
     "GeneratorConfig",
     "OperatorStyle",
     "SimulatedOperator",

@@ -48,6 +48,45 @@ def _positive(name: str, value: object) -> float:
     return float(value)
 
 
+def _fraction(name: str, value: object) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"{name} must be a number in [0, 1), got {value!r}")
+    if not 0.0 <= float(value) < 1.0:
+        raise ConfigError(f"{name} must be in [0, 1), got {value!r}")
+    return float(value)
+
+
+def sample_times(
+    duration_s: float,
+    rate_hz: float,
+    jitter: float,
+    drop_probability: float,
+    rng: np.random.Generator,
+) -> np.ndarray:
+    """Sample times [s] of a recording of ``duration_s`` at a nominal ``rate_hz``.
+
+    Sample i is at t_i = i/rate + ε_i, ε_i ~ N(0, (jitter/rate)²) clipped to ±0.49/rate
+    (so t stays strictly increasing); each sample is then dropped with
+    ``drop_probability`` (the first is always kept, and at least two are). Families B and
+    C share this tracker-like timing; nothing of their motion.
+    """
+    duration = _positive("duration_s", duration_s)
+    rate = _positive("rate_hz", rate_hz)
+    jitter = _fraction("jitter", jitter)
+    drop = _fraction("drop_probability", drop_probability)
+    period = 1.0 / rate
+    n = int(math.floor(duration * rate + 1e-9)) + 1
+    t = np.arange(n) * period
+    if jitter > 0.0:
+        t = t + np.clip(rng.normal(0.0, jitter * period, n), -0.49 * period, 0.49 * period)
+        t[0] = max(t[0], 0.0)
+    keep = rng.random(n) >= drop
+    keep[0] = True
+    if keep.sum() < 2:
+        keep[-1] = True
+    return t[keep]
+
+
 def write_operator_dataset(
     out_dir: str | os.PathLike[str],
     operators: int,

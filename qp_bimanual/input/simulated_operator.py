@@ -70,6 +70,7 @@ from scipy.special import betainc
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.input.mirror_movement import add_mirror_movement
 from qp_bimanual.input.operator_dataset import MANIFEST_NAME, class_counts, write_operator_dataset
 from qp_bimanual.input.sources import ReplaySource
 from qp_bimanual.input.trajectory_file import HandTrajectory
@@ -1673,9 +1674,9 @@ class TaskOperator:
     ``mirror_coupling`` k models sympathetic (mirror) movement of a holding hand: during
     a run of ``<held>_hand_fixed`` segments the held hand also moves by
     k·M·(p_work(t) − p_work(t_start)), the working hand's displacement since the run
-    began mirrored about the sagittal plane (M = diag(1, −1, 1), tracking frame); after
-    the run the offset fades out linearly over MIRROR_FADE s. k = 0 (default) is a
-    perfectly still holding hand (tremor and drift only, like the training data).
+    began mirrored about the sagittal plane (M = diag(1, −1, 1), tracking frame), fading
+    out after the run (:mod:`qp_bimanual.input.mirror_movement`). k = 0 (default) is a
+    perfectly still holding hand (tremor and drift only).
     """
 
     def __init__(
@@ -1803,42 +1804,8 @@ class TaskOperator:
         t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
         out = _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
         if self.mirror_coupling > 0.0:
-            _add_mirror_movement(out, self.mirror_coupling)
+            add_mirror_movement(out, self.mirror_coupling)
         return out
-
-
-MIRROR_FADE = 0.5  # [s] a holding hand's mirror offset fades out over this after the hold
-_MIRROR = np.array([1.0, -1.0, 1.0])  # the sagittal mirror, tracking frame
-
-
-def _add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
-    """Add :class:`TaskOperator`'s mirror movement to ``trajectory`` in place."""
-    labels, t, position = trajectory.labels, trajectory.t, trajectory.position
-    held_of = {_fixed_label(side): side for side in SIDES}
-    offset = np.zeros((t.shape[0], 3))
-    held_by = np.full(t.shape[0], -1)
-    i, n = 0, t.shape[0]
-    while i < n:
-        held = held_of.get(labels[i])
-        if held is None:
-            i += 1
-            continue
-        j = i
-        while j < n and labels[j] == labels[i]:
-            j += 1
-        work = position[i:j, held.other] - position[i, held.other]
-        offset[i:j] = k * _MIRROR * work
-        held_by[i:j] = held
-        # fade out after the run (until the next hold run begins)
-        end = j
-        while end < n and held_of.get(labels[end]) is None and t[end] - t[j - 1] < MIRROR_FADE:
-            offset[end] = offset[j - 1] * (1.0 - (t[end] - t[j - 1]) / MIRROR_FADE)
-            held_by[end] = held
-            end += 1
-        i = j
-    for side in SIDES:
-        mask = held_by == side
-        position[mask, side] += offset[mask]
 
 
 class SimulatedOperatorSource(ReplaySource):

@@ -124,6 +124,7 @@ from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
     MANIFEST_NAME,
     class_counts,
+    sample_times,
     write_operator_dataset,
 )
 from qp_bimanual.input.trajectory_file import HandTrajectory
@@ -1428,24 +1429,6 @@ class _Script:
 # Public operator
 
 
-def _check_positive(name: str, value: object) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{name} must be a positive number, got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ConfigError(f"{name} must be a positive finite number, got {value!r}")
-    return v
-
-
-def _check_fraction(name: str, value: object, high: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ConfigError(f"{name} must be a number in [0, {high}), got {value!r}")
-    v = float(value)
-    if not (math.isfinite(v) and 0.0 <= v < high):
-        raise ConfigError(f"{name} must be in [0, {high}), got {value!r}")
-    return v
-
-
 def _check_seed(seed: object) -> int:
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ConfigError(f"seed must be a non-negative integer, got {seed!r}")
@@ -1507,22 +1490,8 @@ class ViaPointOperator:
         sample is then dropped with ``drop_probability`` (the first is always kept).
         The same call gives the same recording.
         """
-        duration = _check_positive("duration_s", duration_s)
-        rate = _check_positive("rate_hz", rate_hz)
-        jitter = _check_fraction("jitter", jitter, 1.0)
-        drop = _check_fraction("drop_probability", drop_probability, 1.0)
         rng = np.random.default_rng(self._sample_seq)
-        period = 1.0 / rate
-        n = int(math.floor(duration * rate + 1e-9)) + 1
-        t = np.arange(n) * period
-        if jitter > 0.0:
-            t = t + np.clip(rng.normal(0.0, jitter * period, n), -0.49 * period, 0.49 * period)
-            t[0] = max(t[0], 0.0)
-        keep = rng.random(n) >= drop
-        keep[0] = True
-        if keep.sum() < 2:
-            keep[-1] = True
-        t = t[keep]
+        t = sample_times(duration_s, rate_hz, jitter, drop_probability, rng)
         pos, quat, labels = self.sample(t)
         return HandTrajectory.from_arrays(t, pos, quat, labels)
 

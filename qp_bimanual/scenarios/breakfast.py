@@ -332,8 +332,9 @@ class Breakfast(Scenario):
                               kind="hands_meet", speed="reach", pause=0.3)  # fmt: skip
         self._during(seg.start, op.duration, lambda T, t: self._meet_egg(subtask, T))
         hands, apart = op.position, np.array([0.0, CONTACT_DISTANCE, 0.0])
+        # pulling the halves apart ends the self-handover (docs/classifier/labelling.md)
         op.move({Side.RIGHT: hands[Side.RIGHT] - apart, Side.LEFT: hands[Side.LEFT] + apart},
-                kind="crack_open")  # fmt: skip
+                label="self_handover", kind="crack_open")  # fmt: skip
         self._at(op.duration - 0.1, lambda T, t: self._crack(subtask, t))
         self._rest()
 
@@ -373,7 +374,9 @@ class Breakfast(Scenario):
             top = top_centre(self.items[name].box)
         lid = top + LID_REACH
         above = lid + [0.0, -0.03, 0.04]
-        self.hands_to({Side.RIGHT: above}, label=label, kind="lid_approach")
+        # the approach and putting the lid aside are transitions, null; ``label`` covers
+        # the lid work itself (docs/classifier/labelling.md)
+        self.hands_to({Side.RIGHT: above}, kind="lid_approach")
         turn = np.array([0.0, 0.0, -FLICK_TURN]) if action == "twist" else [0.0, FLICK_TURN, 0.0]
         actions = TWISTS if action == "twist" else 1
         for n in range(actions):
@@ -394,7 +397,7 @@ class Breakfast(Scenario):
                               turn={Side.RIGHT: -np.asarray(turn)})  # fmt: skip
         if action != "flick":  # put the lid (or cap) aside; it follows the hand if it came off
             aside = np.array(ASIDE)
-            self.hands_to({Side.RIGHT: aside}, label=label, kind="lid_aside", pause=0.25)
+            self.hands_to({Side.RIGHT: aside}, kind="lid_aside", pause=0.25)
             self._at(op.duration - 0.1, lambda T, t: self._lid_aside(name))
 
     def _mix(self) -> None:
@@ -472,7 +475,8 @@ class Breakfast(Scenario):
                               kind="handover", speed="reach", pause=0.4)  # fmt: skip
         self._during(seg.start, op.duration, lambda T, t: self._pass_plate(name, T))
         self._at(op.duration, lambda T, t: self._after_pass(name, subtask))
-        self.hands_to({Side.RIGHT: meet + [0.0, -0.15, -0.02]}, kind="let_go")
+        self.hands_to({Side.RIGHT: meet + [0.0, -0.15, -0.02]}, label="self_handover",
+                      kind="let_go")  # fmt: skip
         self._put_down(
             Side.LEFT,
             name,

@@ -1,9 +1,10 @@
 """Study 2, one hand fixed: hold a flip-top bottle with the left hand and open and
 close its lid with the right, three times.
 
-The operator reaches for the bottle on the front table with the left hand, grasps it,
-brings it up in front of the body and holds it still (``left_hand_fixed``) while the
-right hand works the lid. For each of the three cycles, the right thumb goes to the
+The operator reaches for the bottle on the front table with the left hand
+(``left_hand_seeking``), grasps it, brings it up in front of the body and holds it still
+(``left_hand_fixed``, from the right thumb's first move to the lid) while the right hand
+works the lid. For each of the three cycles, the right thumb goes to the
 lid, flicks it open with a fast wrist turn, lets go, comes back and presses it shut.
 Then the left hand puts the bottle back.
 
@@ -83,7 +84,10 @@ class OpenBottle(Scenario):
         self.grasp_point = grasp
         work = np.array(WORK_POINT)
         op.hold(1.0)
-        self.hands_to({Side.LEFT: grasp + [0, 0.05, 0.03]}, kind="reach_object", speed="reach")
+        # labels follow docs/classifier/labelling.md: the fast reach is seeking, the
+        # right hand's approach to the lid is a transition (null), the lid work the hold
+        self.hands_to({Side.LEFT: grasp + [0, 0.05, 0.03]}, label="left_hand_seeking",
+                      kind="reach_object", speed="reach")  # fmt: skip
         self.hands_to({Side.LEFT: grasp}, kind="grasp", speed="transition")
         self.hands_to({Side.LEFT: work}, kind="bring_back")
         # the lid as planned: the top of the bottle held at the work point
@@ -91,7 +95,7 @@ class OpenBottle(Scenario):
         above = lid + [0.0, -0.03, 0.04]
         flick = np.array([0.0, FLICK_TURN, 0.0])  # a wrist turn about the lateral axis
         held = "left_hand_fixed"
-        self.hands_to({Side.RIGHT: above}, label=held, kind="work_approach")
+        self.hands_to({Side.RIGHT: above}, kind="work_approach")
         for _ in range(CYCLES):
             self.hands_to({Side.RIGHT: lid}, label=held, kind="thumb_on_lid", pause=0.1)
             self.hands_to(

@@ -6,10 +6,11 @@ For each plate the operator makes the same five moves:
    and grips its near rim.
 2. It brings the plate to the front.
 3. The hands come together fast, ease up and meet at the operator's contact distance,
-   hold, and separate (``self_handover``). The operator feels their own hands meet, so
-   this step is planned in their own frame: where the robot's hands end up depends on
-   the operator-vs-robot size mismatch of the relative mapping.
-4. The left hand takes the plate to its slot in the rack and lets go.
+   and hold (``self_handover``). The operator feels their own hands meet, so this step
+   is planned in their own frame: where the robot's hands end up depends on the
+   operator-vs-robot size mismatch of the relative mapping.
+4. The left hand takes the plate to its slot in the rack and lets go. The hands move
+   apart, which ends the ``self_handover`` (docs/classifier/labelling.md).
 5. The right hand goes back to rest.
 
 The rules are checked at the moments the operator closes or opens a hand (the script
@@ -95,9 +96,9 @@ class Plates(Scenario):
                                   kind="handover", speed="reach", pause=0.4)  # fmt: skip
             self._window[k] = (seg.start, op.duration)
             slot = np.array(RACK) + [RACK_PITCH * k, 0.0, 0.0]
-            self.hands_to(
-                {Side.LEFT: slot, Side.RIGHT: meet + [0.0, -0.15, -0.02]}, kind="place", pause=0.3
-            )
+            # the hands moving apart ends the handover (docs/classifier/labelling.md)
+            self.hands_to({Side.LEFT: slot, Side.RIGHT: meet + [0.0, -0.15, -0.02]},
+                          label="self_handover", kind="place", pause=0.3)  # fmt: skip
             self.events.append((op.duration - 0.1, "release", k))
             self.rack_slots.append(slot)
             op.move({Side.LEFT: rest[Side.LEFT] + [0.0, 0.05, 0.0]}, kind="rest", pause=0.1)
