@@ -1,10 +1,11 @@
-"""A labelled dataset of simulated operators, for either family: one SPEC §9 CSV per
-person and a JSON manifest (``generate-data``; the classifier's loader reads
-``operator_records[*].id`` and ``.file``).
+"""A labelled dataset of simulated operators, for any family: one SPEC §9 CSV per person
+and a JSON manifest (``generate-data``; the classifier's loader reads
+``operator_records[*].id`` and ``.file``), and the tracker-like sample timing
+(:func:`sample_times`) of families B and C.
 
-Motion-free on purpose: each family (:mod:`.simulated_operator`, :mod:`.via_point_operator`)
-supplies how to draw a person and sample their motion, so the two families share this
-file writer and nothing of their motion models.
+Motion-free on purpose: each family (:mod:`.simulated_operator`, :mod:`.via_point_operator`,
+:mod:`.feedback_operator`) supplies how to draw a person and sample their motion, so the
+families share this file writer and nothing of their motion models.
 """
 
 from __future__ import annotations
