@@ -23,18 +23,29 @@ from PIL import Image  # noqa: E402
 
 
 def screenshot(url: str, out: Path, budget_ms: int = 8000) -> np.ndarray:
-    """Load ``url`` in headless Chromium (software WebGL) and return the RGB screenshot."""
-    with tempfile.TemporaryDirectory() as profile:
-        subprocess.run(
-            [
-                CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu", "--disable-quic",
-                "--no-first-run", "--disable-background-networking", "--disable-component-update",
-                "--disable-sync", f"--user-data-dir={profile}", "--use-angle=swiftshader",
-                "--enable-unsafe-swiftshader", "--window-size=800,600",
-                f"--virtual-time-budget={budget_ms}", f"--screenshot={out}", url,
-            ],
-            check=True, capture_output=True, timeout=120,
-        )  # fmt: skip
+    """Load ``url`` in headless Chromium (software WebGL) and return the RGB screenshot.
+
+    One retry on a timeout: Chromium's first launch on a fresh machine builds its font
+    and shader caches, which on a slow 2-core runner has taken longer than the limit
+    (seen once in CI; the same test then passed in 31 s)."""
+    for attempt in range(2):
+        with tempfile.TemporaryDirectory() as profile:
+            try:
+                subprocess.run(
+                    [
+                        CHROMIUM, "--headless", "--no-sandbox", "--disable-gpu",
+                        "--disable-quic", "--no-first-run", "--disable-background-networking",
+                        "--disable-component-update", "--disable-sync",
+                        f"--user-data-dir={profile}", "--use-angle=swiftshader",
+                        "--enable-unsafe-swiftshader", "--window-size=800,600",
+                        f"--virtual-time-budget={budget_ms}", f"--screenshot={out}", url,
+                    ],
+                    check=True, capture_output=True, timeout=120,
+                )  # fmt: skip
+                break
+            except subprocess.TimeoutExpired:
+                if attempt == 1:
+                    raise
     return np.asarray(Image.open(out).convert("RGB")).astype(int)
 
 
@@ -49,7 +60,7 @@ def robot_pixels(img: np.ndarray) -> int:
 def test_live_viewer_page_shows_the_robot(tmp_path: Path) -> None:
     """The meshcat page of a running demo shows the orange robot in a real browser."""
     demo = subprocess.Popen(
-        [sys.executable, "-m", "qp_bimanual", "demo", "--duration", "60"],
+        [sys.executable, "-m", "qp_bimanual", "demo", "--duration", "400"],  # outlives a retry
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
     )  # fmt: skip
     try:
