@@ -160,6 +160,22 @@ def test_sympathetic_movement_follows_the_working_hand_only_in_holds() -> None:
     assert untouched.sum() > 0.3 * len(labels)
     assert np.abs(delta[untouched]).max() == 0.0
     assert np.abs(delta).max() > 0.01  # the work moved the holding hand by > 1 cm somewhere
+    # a non-finite working-hand sample leaves its run alone instead of spreading NaN
+    i, j = _runs_of(labels, "right_hand_fixed")[0]
+    broken = transform_trajectory(trajectory)
+    broken.position[i + 5, Side.LEFT] = np.nan
+    moved = transform_trajectory(broken, sympathetic_gain=k)
+    assert np.all(np.isfinite(moved.position[:, Side.RIGHT]))
+    np.testing.assert_array_equal(
+        moved.position[i:j, Side.RIGHT], trajectory.position[i:j, Side.RIGHT]
+    )
+
+
+def _runs_of(labels: np.ndarray, label: str) -> list[tuple[int, int]]:
+    inside = labels == label
+    starts = np.flatnonzero(inside & ~np.r_[False, inside[:-1]])
+    ends = np.flatnonzero(inside & ~np.r_[inside[1:], False]) + 1
+    return list(zip(starts, ends, strict=True))
 
 
 def _checkpoint(features: FeatureConfig = INVARIANT, seed: int = 0) -> ModelCheckpoint:

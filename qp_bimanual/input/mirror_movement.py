@@ -28,7 +28,8 @@ _HELD_OF = {f"{side.label}_hand_fixed": side for side in SIDES}
 
 def add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
     """Add the mirror movement of gain ``k`` (≥ 0) to ``trajectory``'s positions in place,
-    at the runs its labels mark as ``<held>_hand_fixed`` (nothing without labels)."""
+    at the runs its labels mark as ``<held>_hand_fixed`` (nothing without labels; a run
+    whose working hand has a non-finite position is left as it is)."""
     labels, t, position = trajectory.labels, trajectory.t, trajectory.position
     if labels is None or k == 0.0:
         return
@@ -44,6 +45,9 @@ def add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
         while j < n and labels[j] == labels[i]:
             j += 1
         work = position[i:j, held.other] - position[i, held.other]
+        if not np.all(np.isfinite(work)):  # an invalid working hand: leave this run alone
+            i = j
+            continue
         offset[i:j] = k * _MIRROR * work
         held_by[i:j] = held
         # fade out after the run (until the next hold run begins)
