@@ -4,15 +4,100 @@ evaluate-classifier | robots``."""
 from __future__ import annotations
 
 import argparse
+import contextlib
+import contextvars
 import dataclasses
-import json
+import math
+import os
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
+from typing import TextIO
 
-from qp_bimanual.errors import ConfigError, QPBimanualError
+from qp_bimanual.errors import ConfigError, QPBimanualError, TrajectoryFileError
+from qp_bimanual.guards import (
+    check_input_file,
+    check_output_dir,
+    check_output_file,
+    json_text,
+    parse_float,
+    parse_int,
+    tick_count,
+)
+
+# Bounds of the command-line numbers (argparse refuses anything else, NaN and inf
+# included, with "argument --X: expected ..."): an absurd value is a typo, not a request.
+MAX_DEMO_DURATION_S = 86_400.0  # [s] one day of simulated motion
+MAX_SEED = 2**32 - 1  # seeds are 0 .. 2^32 - 1
+MAX_SEEDS = 10_000  # simulated operators of one study or comparison
+MAX_JOBS = 256  # worker processes or threads
+MAX_OPERATORS = 10_000  # generate-data
+MAX_MINUTES = 1_440.0  # [min] per generated operator (one day)
+MAX_RATE_HZ = 10_000.0  # [Hz] sampling / model clock (1 Hz to 10 kHz)
+MAX_SCALE = 100.0  # [-] motion scale
+MAX_DISTANCE_M = 1.0  # [m] collision margin and trigger
+MAX_EPOCHS = 100_000
+MAX_AUGMENT = 100  # augmented copies per recording
+MAX_BENCH_TICKS = 1_000_000
+
+
+def _interval(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    return f"{'(' if lo_open else '['}{lo:g}, {hi:g}{')' if hi_open else ']'}"
+
+
+def _number(
+    lo: float,
+    hi: float,
+    unit: str = "",
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+    allow_inf: bool = False,
+) -> Callable[[str], float]:
+    """argparse ``type=``: a number in ASCII decimal notation within the interval (NaN
+    never; +inf only with ``allow_inf``)."""
+    where = _interval(lo, hi, lo_open, hi_open) + (f" {unit}" if unit else "")
+
+    def parse(text: str) -> float:
+        try:
+            value = parse_float(text, allow_non_finite=allow_inf)
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"expected a number in decimal notation in {where}, got {text!r}"
+            ) from None
+        inside = (lo < value if lo_open else lo <= value) and (
+            value < hi if hi_open else value <= hi
+        )
+        if not (inside or (allow_inf and value == math.inf)):
+            extra = " or inf" if allow_inf else ""
+            raise argparse.ArgumentTypeError(f"expected a number in {where}{extra}, got {text!r}")
+        return value
+
+    parse.__name__ = "number"
+    return parse
+
+
+def _integer(lo: int, hi: int) -> Callable[[str], int]:
+    """argparse ``type=``: an integer of ASCII digits in [lo, hi]."""
+
+    def parse(text: str) -> int:
+        try:
+            value = parse_int(text)
+        except ValueError:
+            value = None
+        if value is None or not lo <= value <= hi:
+            raise argparse.ArgumentTypeError(f"expected an integer in [{lo}, {hi}], got {text!r}")
+        return value
+
+    parse.__name__ = "integer"
+    return parse
+
+
+_SEED = _integer(0, MAX_SEED)
+_JOBS = _integer(1, MAX_JOBS)
+_FRACTION = _number(0.0, 1.0, hi_open=True)
 
 
 def _add_robot_options(p: argparse.ArgumentParser) -> None:
@@ -32,16 +117,26 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
         help="self-collision avoidance (auto: the robot record's default)",
     )
     p.add_argument(
-        "--collision-margin", type=float, default=None, help="distance kept between bodies, m"
+        "--collision-margin",
+        type=_number(0.0, MAX_DISTANCE_M, "m"),
+        default=None,
+        help="distance kept between bodies, m",
     )
     p.add_argument(
         "--collision-trigger",
-        type=float,
+        type=_number(0.0, MAX_DISTANCE_M, "m", lo_open=True),
         default=None,
         help="pairs closer than this (m) become constraints (default: robot record)",
     )
-    p.add_argument("--dt", type=float, default=0.01, help="control tick in s (default 0.01)")
-    p.add_argument("--scale", type=float, default=None, help="motion scale (default: robot record)")
+    p.add_argument(
+        "--dt", type=_number(1e-4, 0.1, "s"), default=0.01, help="control tick in s (default 0.01)"
+    )
+    p.add_argument(
+        "--scale",
+        type=_number(0.0, MAX_SCALE, lo_open=True),
+        default=None,
+        help="motion scale (default: robot record)",
+    )
     p.add_argument(
         "--condition",
         choices=CONDITIONS,
@@ -100,7 +195,7 @@ def _groove_config(args: argparse.Namespace):
 def _add_switch_margin(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--switch-margin",
-        type=float,
+        type=_FRACTION,
         default=0.0,
         help="decision hysteresis: switch only when the new action's voted probability "
         "exceeds the current one's by this much (default 0: plain vote)",
@@ -125,7 +220,7 @@ def confidence_gate(text: str):
     if text.strip().lower() == "off":
         return ConfidenceGate.off()
     try:
-        engage, release, full = (float(x) for x in text.split(","))
+        engage, release, full = (parse_float(x) for x in text.split(","))
     except ValueError:
         raise ConfigError(
             f"--confidence-gate: expected 'off' or three numbers ENGAGE,RELEASE,FULL, got {text!r}"
@@ -136,7 +231,7 @@ def confidence_gate(text: str):
 def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--mirror-coupling",
-        type=float,
+        type=_number(0.0, 1.0),
         default=0.0,
         metavar="K",
         help="the simulated operator's holding hand makes this fraction of the working "
@@ -203,7 +298,7 @@ def _run(
     summary, result = execute_run(args, source, realtime=realtime, meta=meta,
                                   scenario_name=scenario_name)  # fmt: skip
     if result is not None:
-        text, human = json.dumps(result, indent=2), _human_report(result, summary)
+        text, human = json_text(result), _human_report(result, summary)
     else:
         text, human = summary.to_json(), summary.human()
     _emit(args.json, text, human)
@@ -256,15 +351,15 @@ def execute_run(
             viewer.show_objects(scenario.objects)
         sinks.append(viewer)
     recorder = None
-    if args.log:
-        recorder = RunRecorder(
-            args.log,
-            controller.robot.joint_names,
-            {"robot": controller.robot.name, "dt": controller.config.dt, **(meta or {})},
-        ).open()
-        sinks.append(recorder)
-    sinks.extend(extra_sinks)
-    try:
+    try:  # the recorder is closed (sidecar: tick count, end time) however the run ends
+        if args.log:
+            recorder = RunRecorder(
+                args.log,
+                controller.robot.joint_names,
+                {"robot": controller.robot.name, "dt": controller.config.dt, **(meta or {})},
+            )
+            sinks.append(recorder.open())
+        sinks.extend(extra_sinks)
         summary = run_session(
             source,
             controller,
@@ -294,14 +389,49 @@ def execute_run(
     return summary, report(scenario, summary, args.seed)
 
 
+# With ``--json -`` the command's own stdout is redirected to stderr (so that meshcat's
+# URL, progress lines and any other print cannot corrupt the document) and the JSON goes
+# to the stream saved here.
+_JSON_STDOUT: contextvars.ContextVar[TextIO | None] = contextvars.ContextVar(
+    "json_stdout", default=None
+)
+
+
+@contextlib.contextmanager
+def _stdout_reserved_for_json() -> Iterator[None]:
+    """Everything printed to stdout goes to stderr; :func:`_write_json` uses the real
+    stdout."""
+    token = _JSON_STDOUT.set(sys.stdout)
+    try:
+        with contextlib.redirect_stdout(sys.stderr):
+            yield
+    finally:
+        _JSON_STDOUT.reset(token)
+
+
+def _write_json(json_option: str, text: str) -> None:
+    """The JSON ``text`` on stdout (``-``) or into the file ``json_option`` (its missing
+    folders created)."""
+    if json_option == "-":
+        out = _JSON_STDOUT.get() or sys.stdout
+        out.write(text + "\n")
+        out.flush()
+        return
+    path = Path(json_option)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"--json {path}: cannot write ({exc.strerror or exc})") from None
+
+
 def _emit(json_option: str | None, text: str, human: str) -> None:
     """``--json -``: the JSON ``text`` on stdout; ``--json PATH``: written there, and
     the ``human`` text on stdout; no ``--json``: the human text only."""
-    if json_option == "-":
-        print(text)
-        return
     if json_option:
-        Path(json_option).write_text(text + "\n")
+        _write_json(json_option, text)
+        if json_option == "-":
+            return
     print(human)
 
 
@@ -342,7 +472,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         extra += ["--scale", str(args.scale)]
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
     study = run_study(args.name, seeds, tuple(args.classifier), args.jobs, tuple(extra))
-    _emit(args.json, json.dumps(study, indent=2), markdown(study))
+    _emit(args.json, json_text(study), markdown(study))
     return 0
 
 
@@ -354,13 +484,14 @@ def cmd_compare(args: argparse.Namespace) -> int:
     result = run_compare(
         args.robot, scenarios, args.seeds, args.classifier, backends, plots=args.plots
     )
-    _emit(args.json, json.dumps(result, indent=2), format_table(result))
+    _emit(args.json, json_text(result), format_table(result))
     return 0
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
     from qp_bimanual.input import SimulatedOperatorSource
 
+    tick_count(args.duration, args.dt, lambda problem: ConfigError(f"--duration: {problem}"))
     source = SimulatedOperatorSource(duration=args.duration, seed=args.seed)
     meta = {"source": "simulated operator", "seed": args.seed}
     return _run(args, source, realtime=True, meta=meta)
@@ -371,6 +502,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from qp_bimanual.input.trajectory_file import read_trajectory
 
     trajectory = read_trajectory(args.file)
+    # bounded before the robot loads: at most MAX_TICKS ticks (qp_bimanual.guards)
+    tick_count(trajectory.duration, args.dt, lambda p: TrajectoryFileError(args.file, p))
     source = ReplaySource(trajectory, max_sample_age=args.max_sample_age)
     args.duration = None
     return _run(args, source, realtime=not args.headless, meta={"source": str(args.file)})
@@ -384,7 +517,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
     if args.model:
         options += ["--model", args.model]
     result = run_ablation(args.paths, options)
-    _emit(args.json, json.dumps(result, indent=2), markdown(result))
+    _emit(args.json, json_text(result), markdown(result))
     return 0 if result["ok"] else 1
 
 
@@ -392,7 +525,7 @@ def cmd_bench(args: argparse.Namespace) -> int:
     from qp_bimanual.bench import format_table, run_benchmarks
 
     results = run_benchmarks(ticks=args.ticks, robots=args.robots, seed=args.seed)
-    _emit(args.json, json.dumps(results, indent=2), format_table(results))
+    _emit(args.json, json_text(results), format_table(results))
     return 0
 
 
@@ -406,7 +539,7 @@ def cmd_modes(args: argparse.Namespace) -> int:
         backend=args.backend,
         groove=_groove_config(args),
     )
-    _emit(args.json, json.dumps(results, indent=2), format_table(results))
+    _emit(args.json, json_text(results), format_table(results))
     return 0 if targets_met(results) else 1
 
 
@@ -422,6 +555,13 @@ def _noise_scaled(config_type: type, lo: float, hi: float):
 
 def cmd_generate_data(args: argparse.Namespace) -> int:
     from qp_bimanual.input.operator_dataset import MANIFEST_NAME
+
+    tick_count(
+        args.minutes * 60.0,
+        1.0 / args.rate,
+        lambda problem: ConfigError(f"--minutes at --rate: {problem}"),
+        "lower --minutes or --rate",
+    )
 
     if args.family in ("b", "c"):
         if args.family == "b":
@@ -546,12 +686,11 @@ def cmd_evaluate_classifier(args: argparse.Namespace) -> int:
         )
     if args.plots:
         metrics["plots"] = _evaluation_plots(args, checkpoint, sequences, metrics)
-    text = json.dumps(metrics, indent=2)
-    if args.json == "-":
-        print(text)
-        return 0
+    text = json_text(metrics)
     if args.json:
-        Path(args.json).write_text(text + "\n")
+        _write_json(args.json, text)
+        if args.json == "-":
+            return 0
     latency = metrics["onset_latency_ms"]
     print(
         f"{metrics['recordings']} recordings, {metrics['minutes']:.1f} min: frame accuracy "
@@ -609,9 +748,14 @@ def build_parser() -> argparse.ArgumentParser:
     demo = sub.add_parser("demo", help="the robot follows a simulated operator's two hands")
     _add_robot_options(demo)
     _add_output_options(demo)
-    demo.add_argument("--duration", type=float, default=20.0, help="seconds of motion (default 20)")
     demo.add_argument(
-        "--seed", type=int, default=0, help="simulated operator and motion seed (default 0)"
+        "--duration",
+        type=_number(0.0, MAX_DEMO_DURATION_S, "s", lo_open=True),
+        default=20.0,
+        help="seconds of motion (default 20)",
+    )
+    demo.add_argument(
+        "--seed", type=_SEED, default=0, help="simulated operator and motion seed (default 0)"
     )
     demo.set_defaults(func=cmd_demo)
 
@@ -619,7 +763,7 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("name", help="scenario: trash_bin, open_bottle, plates, cups, breakfast")
     _add_robot_options(run)
     _add_output_options(run)
-    run.add_argument("--seed", type=int, default=0, help="simulated operator and motion seed")
+    run.add_argument("--seed", type=_SEED, default=0, help="simulated operator and motion seed")
     _add_mirror_coupling(run)
     run.set_defaults(func=cmd_run)
 
@@ -629,16 +773,23 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument(
         "name", help="scenario (Study 2 task: 4 variations; breakfast: 3 conditions)"
     )
-    study.add_argument("--seeds", type=int, default=10, help="simulated operators (default 10)")
-    study.add_argument("--first-seed", type=int, default=0, help="first seed (default 0)")
+    study.add_argument(
+        "--seeds", type=_integer(1, MAX_SEEDS), default=10, help="simulated operators (default 10)"
+    )
+    study.add_argument("--first-seed", type=_SEED, default=0, help="first seed (default 0)")
     study.add_argument(
         "--classifier", nargs="+", choices=("lstm", "oracle"), default=["lstm", "oracle"],
         help="classifiers to compare (default both)",
     )  # fmt: skip
-    study.add_argument("--jobs", type=int, default=2, help="worker processes (default 2)")
+    study.add_argument("--jobs", type=_JOBS, default=2, help="worker processes (default 2)")
     study.add_argument("--robot", default="qpb-torso", help="robot (default qpb-torso)")
     study.add_argument("--model", default=None, help="action classifier model (.npz)")
-    study.add_argument("--scale", type=float, default=None, help="motion scale (default: robot's)")
+    study.add_argument(
+        "--scale",
+        type=_number(0.0, MAX_SCALE, lo_open=True),
+        default=None,
+        help="motion scale (default: robot's)",
+    )
     _add_switch_margin(study)
     _add_confidence_gate(study)
     _add_mirror_coupling(study)
@@ -655,7 +806,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--scenarios", default="trash_bin,open_bottle",
         help="comma list of scenarios (default trash_bin,open_bottle)",
     )  # fmt: skip
-    compare.add_argument("--seeds", type=int, default=1, help="seeds per scenario (default 1)")
+    compare.add_argument(
+        "--seeds", type=_integer(1, MAX_SEEDS), default=1, help="seeds per scenario (default 1)"
+    )
     compare.add_argument("--classifier", choices=("lstm", "oracle"), default="lstm")
     compare.add_argument(
         "--backends", default="all",
@@ -671,7 +824,7 @@ def build_parser() -> argparse.ArgumentParser:
     ablate = sub.add_parser(
         "ablate",
         help="replay labelled files unassisted, LSTM-assisted and oracle-assisted; exit 1 "
-        "if LSTM assistance is worse than none by more than 5 % on any metric",
+        "if LSTM assistance is worse than none by more than 5 %% on any metric",
     )
     ablate.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
     ablate.add_argument("--robot", default="qpb-torso", help="bundled robot or .toml record")
@@ -687,16 +840,18 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output_options(replay)
     replay.add_argument(
         "--max-sample-age",
-        type=float,
+        type=_number(0.0, 60.0, "s", lo_open=True, allow_inf=True),
         default=0.1,
         help="samples older than this (s) at a tick are stale and ignored (default 0.1)",
     )
     replay.set_defaults(func=cmd_replay)
 
     bench = sub.add_parser("bench", help="per-stage timing of the control tick (median, p99)")
-    bench.add_argument("--ticks", type=int, default=3000, help="ticks per configuration")
+    bench.add_argument(
+        "--ticks", type=_integer(1, MAX_BENCH_TICKS), default=3000, help="ticks per configuration"
+    )
     bench.add_argument("--robots", nargs="*", default=None, help="robots (default: all bundled)")
-    bench.add_argument("--seed", type=int, default=0)
+    bench.add_argument("--seed", type=_SEED, default=0)
     bench.add_argument(
         "--json", metavar="PATH", help="also write results as JSON ('-' = stdout only)"
     )
@@ -709,7 +864,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     modes.add_argument("--robot", default=None, help="bundled robot or .toml record")
     modes.add_argument("--modes", nargs="*", default=None, help="subset of the experiments")
-    modes.add_argument("--seed", type=int, default=0, help="seed of the operator's noise")
+    modes.add_argument("--seed", type=_SEED, default=0, help="seed of the operator's noise")
     modes.add_argument("--json", metavar="PATH", help="write results as JSON ('-' = stdout only)")
     _add_backend_options(modes)
     modes.set_defaults(func=cmd_modes)
@@ -717,7 +872,9 @@ def build_parser() -> argparse.ArgumentParser:
     gd = sub.add_parser(
         "generate-data", help="labelled two-hand motion of simulated operators (SPEC section 9)"
     )
-    gd.add_argument("--operators", type=int, required=True, help="simulated people")
+    gd.add_argument(
+        "--operators", type=_integer(1, MAX_OPERATORS), required=True, help="simulated people"
+    )
     gd.add_argument(
         "--family",
         choices=("a", "b", "c"),
@@ -727,12 +884,22 @@ def build_parser() -> argparse.ArgumentParser:
         "(qp_bimanual.input.via_point_operator), c = stochastic optimal feedback control "
         "and a semi-Markov task grammar (qp_bimanual.input.feedback_operator)",
     )
-    gd.add_argument("--minutes", type=float, default=3.0, help="per operator (default 3)")
-    gd.add_argument("--seed", type=int, default=0)
-    gd.add_argument("--rate", type=float, default=100.0, help="sampling rate, Hz (default 100)")
+    gd.add_argument(
+        "--minutes",
+        type=_number(0.0, MAX_MINUTES, "min", lo_open=True),
+        default=3.0,
+        help="per operator (default 3)",
+    )
+    gd.add_argument("--seed", type=_SEED, default=0)
+    gd.add_argument(
+        "--rate",
+        type=_number(1.0, MAX_RATE_HZ, "Hz"),
+        default=100.0,
+        help="sampling rate, Hz (default 100)",
+    )
     gd.add_argument(
         "--noise-scale",
-        type=float,
+        type=_number(0.0, MAX_SCALE),
         nargs=2,
         default=(1.0, 1.0),
         metavar=("LO", "HI"),
@@ -742,18 +909,21 @@ def build_parser() -> argparse.ArgumentParser:
         "with --family c, the same for family C's tremor and drift ranges",
     )
     gd.add_argument(
-        "--jitter", type=float, default=0.0, help="timestamp noise std, fraction of the period"
+        "--jitter",
+        type=_number(0.0, 0.5, hi_open=True),
+        default=0.0,
+        help="timestamp noise std, fraction of the period",
     )
-    gd.add_argument("--drop", type=float, default=0.0, help="probability of a dropped sample")
+    gd.add_argument("--drop", type=_FRACTION, default=0.0, help="probability of a dropped sample")
     gd.add_argument("--out", required=True, help="output folder")
     gd.set_defaults(func=cmd_generate_data)
 
     tr = sub.add_parser("train", help="train the action classifier on labelled recordings")
     tr.add_argument("--data", nargs="+", required=True, help="labelled files or folders")
     tr.add_argument("--out", required=True, help="model file to write (.npz)")
-    tr.add_argument("--epochs", type=int, default=50)
+    tr.add_argument("--epochs", type=_integer(1, MAX_EPOCHS), default=50)
     tr.add_argument("--loss", choices=("mse", "ce"), default="mse", help="default mse (paper)")
-    tr.add_argument("--seed", type=int, default=0)
+    tr.add_argument("--seed", type=_SEED, default=0)
     tr.add_argument("--dominant", choices=("right", "left"), default="right")
     tr.add_argument(
         "--features",
@@ -763,7 +933,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--augment",
-        type=int,
+        type=_integer(0, MAX_AUGMENT),
         default=1,
         metavar="N",
         help="augmented copies per training recording: position scale x0.5-2, tempo "
@@ -771,24 +941,24 @@ def build_parser() -> argparse.ArgumentParser:
     )
     tr.add_argument(
         "--sympathetic",
-        type=float,
+        type=_number(0.0, 1.0),
         default=0.5,
         metavar="P",
         help="probability that an augmented copy's holding hand moves with the working hand "
         "(mirror movement, gain 0-0.3; default 0.5; 0: off)",
     )
-    tr.add_argument("--threads", type=int, default=2, help="torch CPU threads (default 2)")
+    tr.add_argument("--threads", type=_JOBS, default=2, help="torch CPU threads (default 2)")
     tr.add_argument(
-        "--jobs", type=int, default=2, help="processes computing the features (default 2)"
+        "--jobs", type=_JOBS, default=2, help="processes computing the features (default 2)"
     )
     tr.add_argument(
         "--rate",
-        type=float,
+        type=_number(1.0, MAX_RATE_HZ, "Hz"),
         default=100.0,
         help="model clock, Hz (default 100): recordings at any rate are resampled onto it",
     )
-    tr.add_argument("--validation-fraction", type=float, default=0.15, help="of the operators")
-    tr.add_argument("--test-fraction", type=float, default=0.15, help="of the operators")
+    tr.add_argument("--validation-fraction", type=_FRACTION, default=0.15, help="of the operators")
+    tr.add_argument("--test-fraction", type=_FRACTION, default=0.15, help="of the operators")
     tr.set_defaults(func=cmd_train)
 
     ev = sub.add_parser(
@@ -802,12 +972,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DIR",
         help="write confusion.png, core_confusion.png, reliability.png and timeline_*.png",
     )
-    ev.add_argument("--timelines", type=int, default=2, help="recordings to plot (default 2)")
+    ev.add_argument(
+        "--timelines", type=_integer(0, 1000), default=2, help="recordings to plot (default 2)"
+    )
     ev.add_argument(
         "--by-file", action="store_true", help="per-recording table (JSON key 'by_file')"
     )
     ev.add_argument(
-        "--jobs", type=int, default=2, help="processes computing the features (default 2)"
+        "--jobs", type=_JOBS, default=2, help="processes computing the features (default 2)"
     )
     ev.add_argument(
         "--sweep",
@@ -828,13 +1000,52 @@ def _exit_on_sigterm(signum: int, frame: object) -> None:
     raise SystemExit(128 + signum)
 
 
+def _check_paths(args: argparse.Namespace) -> None:
+    """Every output path checked before the run (a folder, or a path under a regular
+    file, fails now and not after the whole run); outputs distinct from each other and
+    from the input; the input a regular file (a FIFO would block forever)."""
+    outputs: list[tuple[str, Path]] = []
+    for attr in ("json", "log", "record"):
+        value = getattr(args, attr, None)
+        if value and value != "-":
+            outputs.append((f"--{attr}", check_output_file(value, f"--{attr}")))
+    if getattr(args, "log", None):
+        check_output_file(f"{args.log}.meta.json", "--log (its .meta.json sidecar)")
+    if args.command == "train":
+        outputs.append(("--out", check_output_file(args.out, "--out")))
+    if args.command == "generate-data":
+        check_output_dir(args.out, "--out")
+    if getattr(args, "plots", None):
+        check_output_dir(args.plots, "--plots")
+    seen: dict[str, str] = {}
+    for option, path in outputs:
+        key = os.path.realpath(path)
+        if key in seen:
+            raise ConfigError(f"{seen[key]} and {option} name the same file {path}")
+        seen[key] = option
+    if args.command == "replay":
+        check_input_file(args.file, lambda p: TrajectoryFileError(args.file, p), "trajectory file")
+        for option, path in outputs:
+            if path.exists() and os.path.samefile(path, args.file):
+                raise ConfigError(
+                    f"{option} {path} is the input file: it would be overwritten; "
+                    "write to another path"
+                )
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # argparse printed the usage error (2) or the help (0)
+        return exc.code if isinstance(exc.code, int) else 2
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _exit_on_sigterm)
+    json_only = getattr(args, "json", None) == "-"
     try:
-        return args.func(args)
+        _check_paths(args)
+        with _stdout_reserved_for_json() if json_only else contextlib.nullcontext():
+            return args.func(args)
     except QPBimanualError as exc:
         print(f"qp-bimanual: error: {exc}", file=sys.stderr)
         return 2

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,6 +35,11 @@ class TickDiagnostics:
             safety clamp; must be 0).
         velocity_violations: joints whose solver output exceeded v_max·dt (before the
             safety clamp; must be 0).
+        acceleration_violations: joints whose solver output changed the step by more
+            than a_max·dt² (before the safety clamp; must be 0).
+        clearance_m: the emitted command's minimum self-collision clearance [m] (exact
+            below the trigger distance, a certified lower bound above it; ``inf`` with
+            self-collision avoidance off).
         invalid_hands: (2,) per side, True when this tick's sample was unusable.
         invalid_reason: why (``""`` if valid).
         rejected_jumps: (2,) per side, True when a tracker jump was absorbed this tick.
@@ -58,6 +64,8 @@ class TickDiagnostics:
     timing_us: dict[str, float]
     position_error_m: np.ndarray
     orientation_error_rad: np.ndarray
+    acceleration_violations: int = 0
+    clearance_m: float = math.inf
     action: str = "null"
     confidence: float = 1.0
     mode: str | None = None
@@ -73,7 +81,8 @@ class Command:
         t: tick time (s).
         joint_names: controlled joints (waist, left arm, right arm order).
         q: commanded joint positions (rad), within limits.
-        dq: commanded joint velocities (rad/s), |dq| <= v_max.
+        dq: commanded joint velocities (rad/s), (q − q_prev)/dt: |dq| ≤ v_max and
+            |dq − dq_prev| ≤ a_max·dt.
         T_world_goal: (2, 4, 4) end-effector goals in the robot world, row ``Side`` (as
             tracked: after the self-handover arbitration when it is engaged).
         T_world_ee: (2, 4, 4) end-effector poses reached by ``q``.

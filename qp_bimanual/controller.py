@@ -7,10 +7,21 @@ caller gives no action), ``policy`` (action and goals → task set, including
 ``qp`` (task set → Δq, placo), ``safety`` (verify and enforce limits), and ``tick``
 (the whole call). The controller is deterministic for a given input sequence.
 
-Safety contract: every emitted command satisfies q_min ≤ q ≤ q_max and
-|q − q_prev| ≤ v_max·dt. The QP already enforces both; the safety stage *verifies* the
-solver output, counts any violation (expected: zero) and enforces the bounds anyway, so
-a solver bug can never reach the robot.
+Safety contract: every emitted command is finite and satisfies, per joint,
+
+    q_min ≤ q ≤ q_max,   |Δq| ≤ v_max·dt,   |Δq − Δq_prev| ≤ a_max·dt²
+
+(Δq = q − q_prev the commanded step), and never steps towards a position limit faster
+than it can stop at a_max (:class:`~qp_bimanual.tasks.StepBounds`). The QP backend
+enforces that box as hard bounds; the safety stage *verifies* the solver output, counts
+any violation (expected: zero), refuses non-finite output (hold) and enforces the box
+anyway, so a solver bug can never reach the robot. A hold or a failed solve therefore
+decelerates within a_max instead of stopping dead. With self-collision avoidance on, the
+stage also measures the clearance of the command it emits
+(:class:`~qp_bimanual.safety.ClearanceMonitor`: exact below the trigger distance); below
+margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` it falls back to the
+strongest braking step the box allows when that is clearer, and counts the tick if the
+emitted command is still below.
 """
 
 from __future__ import annotations
@@ -31,7 +42,14 @@ from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.policy import AssistanceConfig, AssistancePolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.robot.loader import LoadedRobot
-from qp_bimanual.tasks import JointPositionLimits, JointVelocityLimits, SelfCollisionAvoidance
+from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor
+from qp_bimanual.tasks import (
+    JointAccelerationLimits,
+    JointPositionLimits,
+    JointVelocityLimits,
+    SelfCollisionAvoidance,
+    StepBounds,
+)
 
 BACKENDS: tuple[str, ...] = ("qp", "groove")
 # Numerical slack when *verifying* the solver output: QP solvers meet bounds to ~1e-9.
@@ -55,6 +73,11 @@ class ControllerConfig:
         backend: the IK backend, ``qp`` (placo, hard limits; default) or ``groove``
             (the RelaxedIK-style groove-loss NLP of :mod:`qp_bimanual.backends.groove`,
             for comparison), with ``groove`` its settings.
+        tracking_deceleration: (linear [m/s²], angular [rad/s²]) deceleration the QP's
+            pose targets assume when they close an error along a braking curve
+            (:func:`~qp_bimanual.tasks.braking_target`), so that acceleration-limited
+            joints do not overshoot; about half of what the bundled robots' joints give
+            at the hands near their ready postures.
     """
 
     dt: float = 0.01  # [s]
@@ -68,10 +91,18 @@ class ControllerConfig:
     arms: tuple[str, ...] = ("left", "right")
     backend: str = "qp"
     groove: GrooveConfig = field(default_factory=GrooveConfig)
+    tracking_deceleration: tuple[float, float] = (3.0, 10.0)  # [m/s², rad/s²]
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
             raise ConfigError(f"ControllerConfig.dt must be in [1e-4, 0.1] s, got {self.dt!r}")
+        if len(self.tracking_deceleration) != 2 or not all(
+            math.isfinite(a) and a > 0 for a in self.tracking_deceleration
+        ):
+            raise ConfigError(
+                "ControllerConfig.tracking_deceleration must be two decelerations > 0 "
+                f"(m/s², rad/s²), got {self.tracking_deceleration!r}"
+            )
         if self.backend not in BACKENDS:
             raise ConfigError(
                 f"ControllerConfig.backend must be one of {BACKENDS}, got {self.backend!r}"
@@ -105,7 +136,13 @@ class LoopStats:
     holds: int = 0
     limit_violations: int = 0  # joint-ticks, solver output outside position limits
     velocity_violations: int = 0  # joint-ticks, solver output above v_max·dt
+    acceleration_violations: int = 0  # joint-ticks, solver output above a_max·dt² change
+    non_finite_outputs: int = 0  # ticks whose solver output was not finite (held)
+    clearance_fallbacks: int = 0  # ticks a braking step replaced a command below margin
+    clearance_violations: int = 0  # ticks emitted below margin − CLEARANCE_TOLERANCE
+    min_clearance: float = math.inf  # [m] smallest clearance emitted (exact below trigger)
     rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
+    relatches: int = 0  # arms re-latched after an invalid stretch (tracking lost)
     arbitration_solves: int = 0  # self-handover NLP solves
     arbitration_failures: int = 0  # ... that failed (the relative goals were used)
 
@@ -166,12 +203,19 @@ class SharedController:
         self.retargeter = MimicryRetargeter(
             robot.description.R_world_tracking, scale, config.retarget
         )
+        self._step_bounds = StepBounds(
+            robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, config.dt
+        )
+        self.clearance = (
+            ClearanceMonitor(robot, exact_below=self.self_collision.trigger)
+            if self.self_collision is not None
+            else None
+        )
         self.backend = (
-            PlacoQPBackend(robot, config.dt)
+            PlacoQPBackend(robot, config.dt, self.clearance, config.tracking_deceleration)
             if config.backend == "qp"
             else GrooveBackend(robot, config.dt, config.groove)
         )
-        self._max_step = robot.v_max * config.dt  # [rad] per tick
         self._ee_frames = tuple((side, robot.ee_frame(side)) for side in SIDES)
         self.stats = LoopStats()
         self.reset()
@@ -183,7 +227,10 @@ class SharedController:
         if q0.shape != (self.robot.n_joints,):
             raise ConfigError(f"reset: q must have {self.robot.n_joints} entries, got {q0.shape}")
         self.q = np.clip(q0, self.robot.q_lower, self.robot.q_upper)
+        self.dq_step = np.zeros(self.robot.n_joints)  # [rad] last commanded step: at rest
         self.robot.set_q(self.q)
+        if self.clearance is not None:
+            self.clearance.reset()
         self.backend.reset()
         self.T_world_ee = self._ee_poses()
         self.retargeter.reset_goals(self.T_world_ee)
@@ -225,7 +272,16 @@ class SharedController:
         t_start = clock()
         robot, dt = self.robot, self.config.dt
         retarget = self.retargeter.update(frame, self.T_world_ee)
-        if frame.all_valid:
+        used = retarget.valid
+        all_valid = bool(used[0] and used[1])
+        if retarget.refused:
+            # the frame claimed values valid that no tracker gives: downstream sees them
+            # as invalid (the classifier's features, the diagnostics, the recording)
+            frame = HandFrame(
+                frame.t, frame.position, frame.quaternion, used, frame.label,
+                "non-finite or out-of-workspace values marked valid",
+            )  # fmt: skip
+        if all_valid:
             p = frame.position
             self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
         t_retarget = clock()
@@ -235,6 +291,8 @@ class SharedController:
             if self.classifier is None:
                 action = NULL_LABEL
             else:
+                if retarget.rejected_jump.any() or retarget.relatched.any():
+                    self.classifier.restart_stream()
                 action, voted = self.classifier.update(frame)
                 confidence = float(voted[LABEL_INDEX[action]])
         t_classify = clock()
@@ -244,42 +302,69 @@ class SharedController:
         )
         t_policy = clock()
 
-        result = self.backend.solve(decision.task_set)
+        q_prev, step_prev = self.q, self.dq_step
+        step_lower, step_upper = self._step_bounds(q_prev, step_prev)
+        result = self.backend.solve(decision.task_set, step_lower, step_upper)
         t_qp = clock()
 
         # Safety: verify the solver output, count, then enforce (never trust blindly).
-        q_prev = self.q
-        lower = np.maximum(robot.q_lower, q_prev - self._max_step)
-        upper = np.minimum(robot.q_upper, q_prev + self._max_step)
+        q_out, status, error = result.q, result.status, result.error
+        non_finite = not math.isfinite(float(q_out.sum()))
+        if non_finite:  # the backends guard this too; the controller does not rely on it
+            q_out, status = q_prev, "hold"
+            error = f"non-finite solver output ({result.status}); held"
+        lower, upper = q_prev + step_lower, q_prev + step_upper
         # ufuncs rather than np.clip: same result, a third of the call overhead
-        q_cmd = np.minimum(np.maximum(result.q, lower), upper)
-        clamped = q_cmd - result.q
-        limit_violations = velocity_violations = 0
-        if clamped.any() and np.abs(clamped).max() > LIMIT_TOLERANCE:  # rare: count them
-            outside = JointPositionLimits.violation(result.q, robot.q_lower, robot.q_upper)
-            too_fast = JointVelocityLimits.violation(result.q - q_prev, robot.v_max, dt)
+        q_cmd = np.minimum(np.maximum(q_out, lower), upper)
+        clamped = q_cmd - q_out
+        limit_violations = velocity_violations = acceleration_violations = 0
+        # (a hold is Δq = 0 by design: its clamp is the deceleration, not a violation)
+        if status != "hold" and clamped.any() and np.abs(clamped).max() > LIMIT_TOLERANCE:
+            step_out = q_out - q_prev
+            outside = JointPositionLimits.violation(q_out, robot.q_lower, robot.q_upper)
+            too_fast = JointVelocityLimits.violation(step_out, robot.v_max, dt)
+            too_sudden = JointAccelerationLimits.violation(step_out, step_prev, robot.a_max, dt)
             limit_violations = int(np.count_nonzero(outside > LIMIT_TOLERANCE))
             velocity_violations = int(np.count_nonzero(too_fast > LIMIT_TOLERANCE))
-        if result.status == "ok" and not clamped.any():
+            acceleration_violations = int(np.count_nonzero(too_sudden > LIMIT_TOLERANCE))
+        if status == "ok" and not clamped.any():
             robot.wrapper.update_kinematics()  # the solver already wrote q_cmd into the model
         else:
             robot.set_q(q_cmd)
+        stats = self.stats
+        clearance = math.inf
+        if self.clearance is not None:
+            clearance = self.clearance.update(q_cmd)
+            floor = self.self_collision.margin - CLEARANCE_TOLERANCE
+            if clearance < floor:
+                q_brake = q_prev + np.minimum(np.maximum(0.0, step_lower), step_upper)
+                if self.clearance.clearance_at(q_brake) > clearance:
+                    q_cmd = q_brake
+                    robot.set_q(q_cmd)
+                    clearance = self.clearance.adopt(q_cmd)
+                    stats.clearance_fallbacks += 1
+                stats.clearance_violations += clearance < floor
+            stats.min_clearance = min(stats.min_clearance, clearance)
         self.q = q_cmd
+        self.dq_step = q_cmd - q_prev
         self.T_world_ee = T_ee = self._ee_poses()
         t_safety = clock()
 
         T_world_goal = decision.T_world_goal
         position_error, orientation_error = _pose_errors(T_ee, T_world_goal)
-        stats = self.stats
         stats.ticks += 1
-        stats.invalid_samples += not frame.all_valid
-        stats.qp_failures += int(result.status != "ok")
-        stats.soft_fallbacks += int(result.status == "soft_fallback")
-        stats.holds += int(result.status == "hold")
+        stats.invalid_samples += not all_valid
+        stats.qp_failures += int(status != "ok")
+        stats.soft_fallbacks += int(status == "soft_fallback")
+        stats.holds += int(status == "hold")
+        stats.non_finite_outputs += non_finite
         stats.limit_violations += limit_violations
         stats.velocity_violations += velocity_violations
+        stats.acceleration_violations += acceleration_violations
         if retarget.rejected_jump.any():
             stats.rejected_jumps += int(retarget.rejected_jump.sum())
+        if retarget.relatched.any():
+            stats.relatches += int(retarget.relatched.sum())
         arbitration = decision.arbitration
         if arbitration is not None:
             stats.arbitration_solves += 1
@@ -296,11 +381,13 @@ class SharedController:
         }
         diagnostics = TickDiagnostics(
             tick=self.tick,
-            qp_status=result.status,
-            qp_error=result.error,
+            qp_status=status,
+            qp_error=error,
             limit_violations=limit_violations,
             velocity_violations=velocity_violations,
-            invalid_hands=~frame.valid,
+            acceleration_violations=acceleration_violations,
+            clearance_m=clearance,
+            invalid_hands=~used,
             invalid_reason=frame.invalid_reason,
             rejected_jumps=retarget.rejected_jump,
             timing_us=timing,
@@ -316,7 +403,7 @@ class SharedController:
             t=frame.t if t is None else t,
             joint_names=robot.joint_names,
             q=q_cmd.copy(),
-            dq=(q_cmd - q_prev) / dt,
+            dq=self.dq_step / dt,
             T_world_goal=T_world_goal,
             T_world_ee=T_ee,
             engaged=retarget.engaged,

@@ -34,6 +34,10 @@ class Side(IntEnum):
 
 SIDES: tuple[Side, Side] = (Side.LEFT, Side.RIGHT)
 
+# No tracker reports a hand this far from its origin [m]; a larger value is corrupt data
+# (and would cost the retargeting mapping its precision), so the sample is invalid.
+WORKSPACE_BOUND = 10.0  # [m]
+
 
 @dataclass(frozen=True, slots=True)
 class HandFrame:
@@ -65,8 +69,9 @@ class HandFrame:
     ) -> HandFrame:
         """Build a frame, normalising quaternions and marking bad hands invalid.
 
-        A hand is invalid when any of its values is NaN/Inf or its quaternion has
-        (near-)zero norm; its arrays are kept as given so nothing is lost.
+        A hand is invalid when any of its values is NaN/Inf, a position coordinate is
+        beyond :data:`WORKSPACE_BOUND`, or its quaternion has (near-)zero norm; its
+        arrays are kept as given so nothing is lost.
         """
         position = np.array(position, dtype=float).reshape(2, 3)
         quaternion = np.array(quaternion, dtype=float).reshape(2, 4)
@@ -77,6 +82,10 @@ class HandFrame:
             if not (np.all(np.isfinite(p)) and np.all(np.isfinite(q))):
                 valid[side] = False
                 reasons.append(f"{side.label}: non-finite value")
+                continue
+            if np.abs(p).max() > WORKSPACE_BOUND:
+                valid[side] = False
+                reasons.append(f"{side.label}: position beyond {WORKSPACE_BOUND:g} m")
                 continue
             n = math.sqrt(float(q @ q))
             if n < 1e-9:

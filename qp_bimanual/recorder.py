@@ -12,9 +12,14 @@ and reached poses ``ee_<side>_<field>`` (robot world, m and quaternion x, y, z, 
 mimicry); ``us_<stage>`` (µs) per :data:`TIMED_STAGES`. Reading tolerates recordings of
 earlier versions without ``action``, ``mode`` or some ``us_<stage>`` columns.
 
-Floats are written with ``repr`` (bit-exact round trip). Each row is flushed as soon as
-it is written, so a crash loses at most the tick being written. ``<path>.meta.json`` is
-written at open (and rewritten atomically at close with the row count and end time).
+Floats are written with ``repr`` (bit-exact round trip). Each row is flushed to the OS
+as soon as it is written (one ``write`` system call per tick), so a process killed at any
+moment (even SIGKILL) loses at most the tick being written; ``fsync=True`` also survives a
+power loss. A last row cut short (no line end) is dropped by :func:`read_recording` with a
+warning naming the row. ``<path>.meta.json`` (strict JSON: ``null`` for NaN) is written at
+open and rewritten atomically at close (also on SIGTERM or Ctrl-C, which unwind through
+the command line's ``finally``) with the tick count ``n_ticks``, the last tick time
+``end_t`` [s] and the wall-clock ``end_timestamp``.
 """
 
 from __future__ import annotations
@@ -38,11 +43,13 @@ from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.command import TIMED_STAGES, Command
 from qp_bimanual.errors import ConfigError, TrajectoryFileError
 from qp_bimanual.geometry import matrix_to_quat
+from qp_bimanual.guards import check_input_file, json_text
 from qp_bimanual.hands import SIDES
 from qp_bimanual.input.trajectory_file import (
     LABEL_COLUMN,
     REQUIRED_COLUMNS,
     HandTrajectory,
+    complete_lines,
     pose_columns,
     read_trajectory,
 )
@@ -102,11 +109,20 @@ def _pose_cells(T: np.ndarray) -> list[float]:
     return T[:3, 3].tolist() + matrix_to_quat(T[:3, :3]).tolist()
 
 
+def _count_rows(path: Path) -> int:
+    """Complete data rows of a recording (lines after the header; rows never hold a
+    line break, see ``_one_line``)."""
+    lines = 0
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            lines += chunk.count(b"\n")
+    return max(lines - 1, 0)
+
+
 def _write_json_atomic(path: Path, data: Mapping[str, Any]) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", encoding="utf-8") as f:
-        json.dump(data, f, indent=2, default=_json_default, allow_nan=True)
-        f.write("\n")
+        f.write(json_text(data, default=_json_default) + "\n")
     os.replace(tmp, path)
 
 
@@ -147,6 +163,9 @@ class RunRecorder:
         self._writer: Any = None
         self._last_t = -math.inf
         self._sidecar: dict[str, Any] = {}
+        # tick time of a write in progress: a signal (SIGTERM -> SystemExit) can stop a
+        # write between the row reaching the file and the count; close() recounts then
+        self._writing_t: float | None = None
 
     # -- lifecycle -----------------------------------------------------------------
 
@@ -174,10 +193,21 @@ class RunRecorder:
         """Close the CSV and record the row count and end time in the sidecar."""
         if self._file is None:
             return
-        self._file.close()
-        self._file = None
-        self._writer = None
+        try:
+            self._file.close()
+        finally:
+            self._file = None
+            self._writer = None
+            self._record_end()
+
+    def _record_end(self) -> None:
+        if self._writing_t is not None:  # stopped mid-write: count what reached the file
+            rows = _count_rows(self.path)
+            if rows > self.rows_written:
+                self.rows_written, self._last_t = rows, self._writing_t
+            self._writing_t = None
         self._sidecar["n_ticks"] = self.rows_written
+        self._sidecar["end_t"] = self._last_t if self.rows_written else None
         self._sidecar["end_timestamp"] = _dt.datetime.now(_dt.timezone.utc).isoformat()
         _write_json_atomic(self.meta_path, self._sidecar)
 
@@ -252,10 +282,13 @@ class RunRecorder:
         """Append ``command`` as one row and flush it to the OS (and disk if ``fsync``)."""
         if self._writer is None:
             raise ConfigError(f"recorder for {self.path} is not open (use it in a with block)")
-        self._writer.writerow(self.row_cells(command))
+        cells = self.row_cells(command)
+        self._writing_t = float(command.t)
+        self._writer.writerow(cells)
         self._flush()
-        self._last_t = float(command.t)
+        self._last_t = self._writing_t
         self.rows_written += 1
+        self._writing_t = None
 
     def _flush(self) -> None:
         self._file.flush()
@@ -310,25 +343,36 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
     """Read a :class:`RunRecorder` CSV and its sidecar (``{}`` if the sidecar is missing).
 
     Joint names come from the sidecar, else from the ``q_*`` columns. Raises
-    :class:`TrajectoryFileError` for a malformed file or a missing column.
+    :class:`TrajectoryFileError` for a malformed file or a missing column. A torn last
+    row (no line end: the recorder was killed mid-row) is dropped with a ``UserWarning``
+    naming the file and row; a malformed row anywhere else is an error naming the row.
     """
     p = Path(path)
-    hands = read_trajectory(p)  # validates the SPEC section 9 part (and the file exists)
+    # validates the SPEC section 9 part (and that the file exists and is a regular file)
+    hands = read_trajectory(p, allow_torn_tail=True)
     meta_file = meta_path_for(p)
     meta: dict[str, Any] = {}
-    if meta_file.exists():
+    if os.path.lexists(meta_file):
+        check_input_file(meta_file, lambda problem: TrajectoryFileError(meta_file, problem))
         try:
             meta = json.loads(meta_file.read_text(encoding="utf-8"))
-        except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
             raise TrajectoryFileError(meta_file, f"unreadable sidecar ({exc})") from None
+        if not isinstance(meta, dict):
+            raise TrajectoryFileError(meta_file, "unreadable sidecar (not a JSON object)")
     with open(p, newline="", encoding="utf-8-sig") as f:
-        reader = csv.reader(f)
+        reader = csv.reader(complete_lines(f, []))
         header = [h.strip() for h in next(reader)]
         cols = {name: i for i, name in enumerate(header)}
         text_present = [c for c in _TEXT_COLUMNS if c in cols]
         text_rows = [[row[cols[c]] for c in text_present] for row in reader if row]
     if "joint_names" in meta:
-        joints = tuple(meta["joint_names"])
+        names = meta["joint_names"]
+        if not (isinstance(names, list) and all(isinstance(j, str) for j in names)):
+            raise TrajectoryFileError(
+                meta_file, "unreadable sidecar: 'joint_names' is not a list of strings"
+            )
+        joints = tuple(names)
     else:
         joints = tuple(h[2:] for h in header if h.startswith("q_"))
     stages = [h[3:] for h in header if h.startswith("us_")]
@@ -353,6 +397,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
             comments=None,
             ndmin=2,
             encoding="utf-8-sig",
+            max_rows=len(hands),  # not the torn last row, if any
         )
     except ValueError as exc:
         raise TrajectoryFileError(p, f"not a recording: bad value ({exc})") from None

@@ -10,10 +10,16 @@ world and s the motion scale,
 *Disengage* (clutch) freezes the goal; re-engage latches again, with EE₀ the current
 end-effector pose, so the goal starts exactly where the robot is: no jump.
 
-Bad input never moves a goal: an invalid sample holds that arm's goal. A sample that
-implies an impossible hand speed (a tracker jump) is absorbed: the arm re-latches H₀ at
-the new hand pose and EE₀ at the current goal, so the goal continues smoothly from
-where it was and follows the hand's motion from there.
+Bad input never moves a goal: an invalid sample holds that arm's goal, and so does a
+"valid" sample whose values are non-finite or beyond :data:`WORKSPACE_BOUND` (no tracker
+reports a hand 10 m away; such values would only lose the mapping's precision). A
+sample that implies an impossible hand speed (a tracker jump) is absorbed: the arm
+re-latches H₀ at the new hand pose and EE₀ at the current goal, so the goal continues
+smoothly from where it was and follows the hand's motion from there. After an invalid
+stretch longer than ``relatch_after`` (tracking lost for longer than the source's stale
+age) the arm re-latches as a clutch out and back in does (EE₀ at the end effector):
+wherever the hand comes back, the goal starts where the robot is. The speed test of the
+jump guard never spans more than ``relatch_after``, so a long dropout cannot widen it.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import numpy as np
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import pose_from_floats
-from qp_bimanual.hands import SIDES, HandFrame, Side
+from qp_bimanual.hands import SIDES, WORKSPACE_BOUND, HandFrame, Side
 
 
 @dataclass(frozen=True)
@@ -40,15 +46,19 @@ class RetargetConfig:
         max_hand_angular_speed: same for rotation [rad/s].
         min_jump_dt: the time base [s] used for the speed test when samples come
             faster than this (protects against tiny Δt between jittery timestamps).
+        relatch_after: an arm whose hand was invalid for longer than this [s]
+            re-latches at its next valid sample (as a clutch); also the longest time base
+            of the speed test.
     """
 
     motion_scale: float | None = None
     max_hand_speed: float = 4.0  # [m/s]
     max_hand_angular_speed: float = 30.0  # [rad/s]
     min_jump_dt: float = 0.005  # [s]
+    relatch_after: float = 0.1  # [s] = the replay sources' default stale age
 
     def __post_init__(self) -> None:
-        for name in ("max_hand_speed", "max_hand_angular_speed", "min_jump_dt"):
+        for name in ("max_hand_speed", "max_hand_angular_speed", "min_jump_dt", "relatch_after"):
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"RetargetConfig.{name} must be > 0, got {value!r}")
@@ -71,6 +81,9 @@ class RetargetOutput:
     T_world_hand: np.ndarray
     engaged: np.ndarray  # (2,) bool
     rejected_jump: np.ndarray  # (2,) bool
+    relatched: np.ndarray  # (2,) bool: re-latched after an invalid stretch
+    valid: np.ndarray  # (2,) bool: the sample's hands that were used
+    refused: bool  # a hand the frame marked valid had values no tracker gives
 
 
 class MimicryRetargeter:
@@ -146,7 +159,7 @@ class MimicryRetargeter:
         if last is None:
             return False
         t_last, p_last, q_last = last
-        dt = max(t - t_last, self.config.min_jump_dt)
+        dt = min(max(t - t_last, self.config.min_jump_dt), self.config.relatch_after)
         distance = math.dist(p, p_last)
         cos_half = abs(q[0] * q_last[0] + q[1] * q_last[1] + q[2] * q_last[2] + q[3] * q_last[3])
         angle = 2.0 * math.acos(min(1.0, cos_half))
@@ -163,20 +176,41 @@ class MimicryRetargeter:
             T_world_ee: (2, 4, 4) current end-effector poses (used when latching).
         """
         rejected = [False, False]
+        relatched = [False, False]
+        refused = False
         T_world_hand = np.full((2, 4, 4), np.nan)
         valid = frame.valid.tolist()
         positions = frame.position.tolist()
         quaternions = frame.quaternion.tolist()
+        t = frame.t
         for side in SIDES:
             if not valid[side]:
                 continue
             p, q = positions[side], quaternions[side]
+            # a frame built directly may claim validity for values no tracker gives
+            if not (
+                all(abs(x) <= WORKSPACE_BOUND for x in p)
+                and 0.5 < q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3] < 2.0
+                and math.isfinite(t)
+            ):
+                valid[side] = False
+                refused = True
+                continue
             T_hand_scaled = pose_from_floats(p, q, self.scale)
+            last = self._last[side]
             if self._engage_requested[side]:
                 self._latch(side, T_hand_scaled, T_world_ee[side])
                 self._engage_requested[side] = False
                 self._engaged[side] = True
-            elif self._engaged[side] and self._is_jump(side, frame.t, p, q):
+            elif (
+                self._engaged[side]
+                and last is not None
+                and not t - last[0] <= self.config.relatch_after
+            ):
+                # back after losing the hand: a clutch in, the goal starts at the robot
+                self._latch(side, T_hand_scaled, T_world_ee[side])
+                relatched[side] = True
+            elif self._engaged[side] and self._is_jump(side, t, p, q):
                 # Re-latch at the current goal: the goal continues, the jump is absorbed.
                 self._latch(side, T_hand_scaled, self.T_world_goal[side].copy())
                 rejected[side] = True
@@ -184,10 +218,13 @@ class MimicryRetargeter:
                 T_world_hand[side] = self._A[side] @ T_hand_scaled @ self._B[side]
                 if self._engaged[side]:
                     self.T_world_goal[side] = T_world_hand[side]
-            self._last[side] = (frame.t, p, q)
+            self._last[side] = (t, p, q)
         return RetargetOutput(
             self.T_world_goal.copy(),
             T_world_hand,
             np.array(self._engaged),
             np.array(rejected),
+            np.array(relatched),
+            np.array(valid),
+            refused,
         )

@@ -3,7 +3,6 @@ recorder, and summarise the run."""
 
 from __future__ import annotations
 
-import json
 import math
 import time
 from dataclasses import asdict, dataclass, field
@@ -15,6 +14,8 @@ from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.assist_metrics import AssistMetrics, EngagementMetrics
 from qp_bimanual.command import TIMED_STAGES, Command
 from qp_bimanual.controller import LoopStats, SharedController
+from qp_bimanual.errors import ConfigError
+from qp_bimanual.guards import json_text, tick_count
 from qp_bimanual.hands import SIDES, HandSource
 
 
@@ -37,6 +38,15 @@ class RunSummary:
     tracking_error_deg: dict[str, dict[str, float]]
     limit_violations: int
     velocity_violations: int
+    acceleration_violations: int
+    # peaks of the command: max over joints and ticks of |q̈| [rad/s²] and |q⃛| [rad/s³]
+    peak_acceleration: float
+    peak_jerk: float
+    # smallest self-collision clearance emitted [mm] (None without avoidance), ticks
+    # emitted below margin − tolerance, ticks a braking step replaced the command
+    min_clearance_mm: float | None
+    clearance_violations: int
+    clearance_fallbacks: int
     qp_failures: int
     soft_fallbacks: int
     holds: int
@@ -60,7 +70,8 @@ class RunSummary:
     backend: str = "qp"  # the IK backend: qp or groove-<solver>-<variant>
 
     def to_json(self) -> str:
-        return json.dumps(asdict(self), indent=2)
+        """Strictly valid JSON: NaN (e.g. no tracking error on all-invalid input) is null."""
+        return json_text(asdict(self))
 
     def human(self) -> str:
         lines = [
@@ -76,8 +87,19 @@ class RunSummary:
             )
         lines.append(
             f"limit violations {self.limit_violations}, velocity violations "
-            f"{self.velocity_violations}, QP failures {self.qp_failures} "
+            f"{self.velocity_violations}, acceleration violations "
+            f"{self.acceleration_violations}, QP failures {self.qp_failures} "
             f"(soft fallback {self.soft_fallbacks}, hold {self.holds})"
+        )
+        lines.append(
+            f"command peaks: acceleration {self.peak_acceleration:.1f} rad/s^2, jerk "
+            f"{self.peak_jerk:.0f} rad/s^3"
+            + (
+                f"; clearance min {self.min_clearance_mm:.1f} mm, below margin "
+                f"{self.clearance_violations}, braking fallbacks {self.clearance_fallbacks}"
+                if self.min_clearance_mm is not None
+                else ""
+            )
         )
         if self.condition is not None:
             lines.append(
@@ -144,9 +166,14 @@ def run_session(
     t0 = source.start_time
     t_end = source.end_time if duration is None else min(source.end_time, t0 + duration)
     if not math.isfinite(t_end):
-        raise ValueError("run_session needs a finite duration for an endless source")
-    n_ticks = int(math.floor((t_end - t0) / dt + 1e-9)) + 1
+        raise ConfigError("run_session needs a finite duration for an endless source")
+    # at most MAX_TICKS (qp_bimanual.guards): a 1e308 s input is refused, not overflowed
+    n_ticks = tick_count(t_end - t0, dt, ConfigError)
     stats_before = LoopStats(**asdict(controller.stats))
+    # command peaks, updated per tick (a run may be millions of ticks long)
+    dq_prev, ddq_prev = controller.dq_step / dt, None
+    peak_acceleration = peak_jerk = 0.0
+    clearance = math.inf
     pos_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
     ori_err: dict[str, list[float]] = {s.label: [] for s in SIDES}
     stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
@@ -183,6 +210,12 @@ def run_session(
                 ori_err[s.label].append(float(d.orientation_error_rad[s]))
         for key, value in d.timing_us.items():
             stage[key].append(value)
+        ddq = (command.dq - dq_prev) / dt
+        peak_acceleration = max(peak_acceleration, float(np.abs(ddq).max()))
+        if ddq_prev is not None:
+            peak_jerk = max(peak_jerk, float(np.abs(ddq - ddq_prev).max()) / dt)
+        dq_prev, ddq_prev = command.dq, ddq
+        clearance = min(clearance, d.clearance_m)
         if d.mode is not None:
             mode_ticks[d.mode] = mode_ticks.get(d.mode, 0) + 1
         for sink in sinks:
@@ -198,6 +231,13 @@ def run_session(
         tracking_error_deg={k: _median_max(v, 180.0 / math.pi) for k, v in ori_err.items()},
         limit_violations=after.limit_violations - stats_before.limit_violations,
         velocity_violations=after.velocity_violations - stats_before.velocity_violations,
+        acceleration_violations=after.acceleration_violations
+        - stats_before.acceleration_violations,
+        peak_acceleration=peak_acceleration,
+        peak_jerk=peak_jerk,
+        min_clearance_mm=1e3 * clearance if controller.clearance is not None else None,
+        clearance_violations=after.clearance_violations - stats_before.clearance_violations,
+        clearance_fallbacks=after.clearance_fallbacks - stats_before.clearance_fallbacks,
         qp_failures=after.qp_failures - stats_before.qp_failures,
         soft_fallbacks=after.soft_fallbacks - stats_before.soft_fallbacks,
         holds=after.holds - stats_before.holds,

@@ -27,6 +27,7 @@ import numpy as np
 
 from qp_bimanual.errors import RobotDescriptionError
 from qp_bimanual.geometry import axis_angle_to_matrix, matrix_to_rpy, rpy_to_matrix
+from qp_bimanual.guards import check_input_file, parse_float
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.robot.description import RobotDescription, SelfCollisionConfig, load_description
 
@@ -36,9 +37,18 @@ _FBASE_NQ, _FBASE_NV = 7, 6
 
 
 def _floats(text: str | None, n: int = 3) -> np.ndarray:
+    """``n`` numbers of a URDF attribute (``"0 0 1"``; absent: zeros), strictly parsed."""
     if text is None:
         return np.zeros(n)
-    return np.array([float(x) for x in text.split()])
+    try:
+        values = np.array([parse_float(x) for x in text.split()])
+    except ValueError:
+        values = np.zeros(0)
+    if values.shape != (n,):
+        raise RobotDescriptionError(
+            f"URDF attribute {text!r}: expected {n} numbers in decimal notation"
+        )
+    return values
 
 
 def lock_joints(urdf_text: str, locked: dict[str, float], urdf_name: str = "URDF") -> str:
@@ -126,12 +136,23 @@ class LoadedRobot:
     q_lower: np.ndarray  # [rad]
     q_upper: np.ndarray  # [rad]
     v_max: np.ndarray  # [rad/s]
+    a_max: np.ndarray  # [rad/s²]
     q_ready: np.ndarray  # [rad]
     arm_slices: dict[Side, np.ndarray]
 
     @property
     def name(self) -> str:
         return self.description.name
+
+    @property
+    def q_cols(self) -> slice | np.ndarray:
+        """``q_index`` as a slice when contiguous (cheaper than fancy indexing)."""
+        return _as_slice(self.q_index)
+
+    @property
+    def v_cols(self) -> slice | np.ndarray:
+        """``v_index`` as a slice when contiguous (cheaper than fancy indexing)."""
+        return _as_slice(self.v_index)
 
     @property
     def n_joints(self) -> int:
@@ -172,6 +193,12 @@ class LoadedRobot:
             key = (a, b)
             out[key] = min(out.get(key, math.inf), float(d.min_distance))
         return out
+
+
+def _as_slice(index: np.ndarray) -> slice | np.ndarray:
+    if len(index) and np.array_equal(index, np.arange(index[0], index[0] + len(index))):
+        return slice(int(index[0]), int(index[0]) + len(index))
+    return index
 
 
 @contextlib.contextmanager
@@ -259,7 +286,17 @@ def load_robot(name_or_description: str | Path | RobotDescription) -> LoadedRobo
             os.environ["ROS_PACKAGE_PATH"] = os.pathsep.join(
                 [str(description.ros_package_path), *filter(None, paths)]
             )
-    raw = description.urdf_path.read_text()
+    urdf = check_input_file(
+        description.urdf_path,
+        lambda problem: RobotDescriptionError(f"{description.name}: URDF {problem}"),
+        f"URDF file ({description.urdf_path})",
+    )
+    try:
+        raw = urdf.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise RobotDescriptionError(
+            f"{description.name}: URDF {urdf} cannot be read as UTF-8 text ({exc})"
+        ) from None
     try:
         table = urdf_joint_table(raw)
     except ET.ParseError as exc:
@@ -281,6 +318,7 @@ def load_robot(name_or_description: str | Path | RobotDescription) -> LoadedRobo
     for mapping, what in (
         (description.ready_posture, "ready_posture"),
         (description.velocity_limits, "velocity_limits"),
+        (description.acceleration_limits, "acceleration_limits"),
     ):
         bad = sorted(set(mapping) - set(controlled))
         if bad:
@@ -321,6 +359,12 @@ def load_robot(name_or_description: str | Path | RobotDescription) -> LoadedRobo
     )
     for j, v in zip(controlled, v_max):
         wrapper.set_velocity_limit(j, float(v))
+    a_max = np.array(
+        [
+            description.acceleration_limits.get(j, description.default_acceleration_limit)
+            for j in controlled
+        ]
+    )
     q_ready = np.array([description.ready_posture.get(j, 0.0) for j in controlled])
     outside = [
         f"{j}={q:.3f} not in [{lo:.3f}, {hi:.3f}]"
@@ -354,6 +398,7 @@ def load_robot(name_or_description: str | Path | RobotDescription) -> LoadedRobo
         q_lower=q_lower,
         q_upper=q_upper,
         v_max=v_max,
+        a_max=a_max,
         q_ready=q_ready,
         arm_slices=arm_slices,
     )

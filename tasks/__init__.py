@@ -10,7 +10,8 @@ Compose tasks into a :class:`TaskSet` for one tick; a backend (the placo QP in
   (goal arbitration, CasADi);
 * smoothness: :class:`Regularization`, :class:`Posture`;
 * constraints: :class:`JointPositionLimits`, :class:`JointVelocityLimits`,
-  :class:`SelfCollisionAvoidance`.
+  :class:`JointAccelerationLimits` (with :class:`StepBounds`, the admissible step box of
+  a tick), :class:`SelfCollisionAvoidance`.
 """
 
 from qp_bimanual.tasks.base import PRIORITIES, Constraint, Priority, Task
@@ -19,9 +20,13 @@ from qp_bimanual.tasks.end_effector_velocity import EndEffectorVelocity
 from qp_bimanual.tasks.fixed_offset import FixedOffset, proxy_frame, relative_pose_error
 from qp_bimanual.tasks.hold_still import HoldStill
 from qp_bimanual.tasks.limits import (
+    JointAccelerationLimits,
     JointPositionLimits,
     JointVelocityLimits,
     SelfCollisionAvoidance,
+    StepBounds,
+    braking_step,
+    braking_target,
 )
 from qp_bimanual.tasks.regularization import Posture, Regularization
 from qp_bimanual.tasks.seeking_priority import SeekingPriority
@@ -35,6 +40,7 @@ __all__ = [
     "EndEffectorVelocity",
     "FixedOffset",
     "HoldStill",
+    "JointAccelerationLimits",
     "JointPositionLimits",
     "JointVelocityLimits",
     "Posture",
@@ -44,8 +50,11 @@ __all__ = [
     "SelfCollisionAvoidance",
     "SelfHandoverGoals",
     "SelfHandoverSettings",
+    "StepBounds",
     "Task",
     "TaskSet",
+    "braking_step",
+    "braking_target",
     "proxy_frame",
     "relative_pose_error",
 ]

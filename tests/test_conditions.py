@@ -71,12 +71,15 @@ def _run(source, condition: str, assist: str = "all", oracle: bool = True):
 
 def test_single_arm_keeps_the_left_arm_at_its_ready_pose(source) -> None:
     """single-arm: the right arm follows its hand; the left arm is never engaged and its
-    end effector stays at the ready pose, to 2 mm (measured: 1.3 mm, where self-collision
-    avoidance moves it out of the right arm's way; 0.04 mm without self-collision, the
-    weighted trade-off while the shared waist turns); no mode engages."""
+    end effector stays at the ready pose, to 5 mm (measured: 3.6 mm, where self-collision
+    avoidance moves it out of the right arm's way: the braking-curve rows act before the
+    bodies are close and keep a buffer that grows with the sliding speed; 1.3 mm with
+    placo's dead-stop constraint before the acceleration limits; 0.04 mm without
+    self-collision, the weighted trade-off while the shared waist turns); no mode
+    engages."""
     summary, ee, controller = _run(source, "single-arm")
     left = ee[:, Side.LEFT]
-    assert np.linalg.norm(left - left[0], axis=1).max() < 2e-3
+    assert np.linalg.norm(left - left[0], axis=1).max() < 5e-3
     assert np.linalg.norm(ee[:, Side.RIGHT] - ee[0, Side.RIGHT], axis=1).max() > 0.05
     assert not controller.retargeter.engaged[Side.LEFT]
     assert summary.mode_ticks == {} and summary.limit_violations == 0

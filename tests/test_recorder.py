@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import json
+import signal
+import subprocess
+import sys
+import time
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -13,7 +18,13 @@ from qp_bimanual.command import TIMED_STAGES, Command, TickDiagnostics
 from qp_bimanual.errors import ConfigError, TrajectoryFileError
 from qp_bimanual.geometry import axis_angle_to_matrix, make_pose, matrix_to_quat
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.input import REQUIRED_COLUMNS, ReplaySource, read_trajectory
+from qp_bimanual.input import (
+    REQUIRED_COLUMNS,
+    HandTrajectory,
+    ReplaySource,
+    read_trajectory,
+    write_trajectory,
+)
 from qp_bimanual.recorder import RunRecorder, meta_path_for, read_recording, recording_columns
 
 JOINTS = ("waist", "l_shoulder", "l_elbow", "r_shoulder", "r_elbow")
@@ -269,3 +280,120 @@ def test_side_order_is_left_then_right() -> None:
     cols = recording_columns(JOINTS)
     assert cols.index("goal_left_x") < cols.index("goal_right_x")
     assert Side.LEFT < Side.RIGHT
+
+
+# ---------------------------------------------------------------- torn rows and kills
+
+
+def _recorded(tmp_path: Path, n: int = 6) -> tuple[Path, list[Command]]:
+    path = tmp_path / "run.csv"
+    cmds = commands(n)
+    with RunRecorder(path, JOINTS, META) as rec:
+        for cmd in cmds:
+            rec.write(cmd)
+    return path, cmds
+
+
+@pytest.mark.parametrize("keep", [0.3, 0.97, 0.999])
+def test_torn_last_row_is_dropped_with_a_warning(tmp_path: Path, keep: float) -> None:
+    """A last row cut anywhere (process killed mid-write: no line end) is dropped with a
+    warning naming the file and row; every intact row reads back."""
+    path, cmds = _recorded(tmp_path)
+    text = path.read_text()
+    last = text.rstrip("\n").rfind("\n") + 1
+    path.write_text(text[: last + int((len(text) - 1 - last) * keep)])
+    with pytest.warns(UserWarning, match=rf"run.csv, row {len(cmds) + 1}: torn last row"):
+        r = read_recording(path)
+    assert len(r) == len(cmds) - 1
+    assert np.array_equal(r.q, np.stack([c.q for c in cmds[:-1]]))
+    assert r.tick.tolist() == list(range(len(cmds) - 1))
+
+
+def test_malformed_row_before_the_last_is_still_an_error(tmp_path: Path) -> None:
+    """Only the last line may be torn: a short row in the middle is an error naming it."""
+    path, _ = _recorded(tmp_path)
+    lines = path.read_text().splitlines(keepends=True)
+    lines[3] = lines[3][: len(lines[3]) // 2] + "\n"
+    path.write_text("".join(lines))
+    with pytest.raises(TrajectoryFileError, match="run.csv, row 4: row has"):
+        read_recording(path)
+
+
+# The driver counts controller ticks on an unbuffered side channel *before* the tick's
+# row is written, so the count read after a kill is what the process had computed.
+_KILL_DRIVER = """
+import os, sys
+from qp_bimanual.controller import SharedController
+from qp_bimanual.cli import main
+progress = os.open(sys.argv[1], os.O_WRONLY | os.O_CREAT | os.O_TRUNC)
+step, ticks = SharedController.step, [0]
+def counted(self, *args, **kwargs):
+    command = step(self, *args, **kwargs)
+    ticks[0] += 1
+    os.write(progress, b"%d\\n" % ticks[0])
+    return command
+SharedController.step = counted
+sys.exit(main(sys.argv[2:]))
+"""
+
+
+def _start_logged_replay(tmp_path: Path) -> tuple[subprocess.Popen, Path, Path]:
+    """A real ``replay --headless --log`` of 60 s of still hands (6001 ticks), running."""
+    n = 6001
+    traj = HandTrajectory.from_arrays(
+        np.arange(n) * 0.01,
+        np.tile([[0.35, 0.2, 1.0], [0.35, -0.2, 1.0]], (n, 1, 1)),
+        np.tile([0.0, 0.0, 0.0, 1.0], (n, 2, 1)),
+    )
+    source, log, progress = tmp_path / "in.csv", tmp_path / "run.csv", tmp_path / "ticks"
+    write_trajectory(source, traj)
+    argv = ["replay", str(source), "--headless", "--log", str(log), "--classifier", "oracle"]
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _KILL_DRIVER, str(progress), *argv],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    return proc, log, progress
+
+
+def _ticks_reported(progress: Path) -> int:
+    lines = progress.read_text().split() if progress.exists() else []
+    return int(lines[-1]) if lines else 0
+
+
+def _wait_for_ticks(proc: subprocess.Popen, progress: Path, ticks: int) -> None:
+    deadline = time.monotonic() + 120.0
+    while _ticks_reported(progress) < ticks:
+        assert proc.poll() is None, proc.stderr.read().decode()
+        assert time.monotonic() < deadline, "the replay did not start ticking"
+        time.sleep(0.02)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM], ids=["SIGKILL", "SIGTERM"])
+def test_killed_run_leaves_a_recording_with_at_most_one_tick_lost(
+    tmp_path: Path, sig: signal.Signals
+) -> None:
+    """A replay killed mid-run: the recording reads back (a torn last row at most, with
+    a warning) and holds every tick the process had computed but at most one. SIGTERM
+    unwinds cleanly: exit 143 and a sidecar with the tick count and end time."""
+    proc, log, progress = _start_logged_replay(tmp_path)
+    try:
+        _wait_for_ticks(proc, progress, 200)
+        proc.send_signal(sig)
+        proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    computed = _ticks_reported(progress)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a torn last row is allowed (and announced)
+        recording = read_recording(log)
+    assert computed - 1 <= len(recording) <= computed
+    assert recording.tick.tolist() == list(range(len(recording)))
+    meta = json.loads(meta_path_for(log).read_text())
+    if sig == signal.SIGTERM:
+        assert proc.returncode == 128 + signal.SIGTERM
+        assert meta["n_ticks"] == len(recording) and "end_timestamp" in meta
+    else:
+        assert proc.returncode == -signal.SIGKILL
+        assert "n_ticks" not in meta  # written at open only: the process never closed it

@@ -488,20 +488,33 @@ class GrooveBackend:
         return values, bounded
 
     # -- solving -------------------------------------------------------------------------
-    def solve(self, task_set: TaskSet) -> QPResult:
-        """One IK step from the model's current configuration (as the QP backend)."""
+    def solve(
+        self,
+        task_set: TaskSet,
+        step_lower: np.ndarray | None = None,
+        step_upper: np.ndarray | None = None,
+    ) -> QPResult:
+        """One IK step from the model's current configuration (as the QP backend; the
+        ``bounded`` variant takes the tick's step box as its bounds, the ``relaxedik``
+        variant only the position limits, as the paper's formulation)."""
         robot = self.robot
         q1 = robot.get_q()
         if not self._history or not np.array_equal(self._history[-1], q1):
             self._history = [*self._history[-2:], q1]
         params, bounded = self._parameters(task_set, q1)
         lower, upper = robot.q_lower.copy(), robot.q_upper.copy()
-        if bounded:
+        if bounded and step_lower is not None and step_upper is not None:
+            lower, upper = q1 + step_lower, q1 + step_upper
+        elif bounded:
             step = robot.v_max * self.dt
             lower = np.maximum(lower, q1 - step)
             upper = np.minimum(upper, q1 + step)
-        lower, upper = np.minimum(lower, q1), np.maximum(upper, q1)  # q1 is always feasible
-        x0 = q1 if self._x_prev is None else np.minimum(np.maximum(self._x_prev, lower), upper)
+        if not bounded:
+            lower, upper = np.minimum(lower, q1), np.maximum(upper, q1)
+        # the feasible point closest to standing still (q1 itself unless a deceleration
+        # is in progress): the reference of the objective test below
+        q_still = np.minimum(np.maximum(q1, lower), upper)
+        x0 = q_still if self._x_prev is None else np.minimum(np.maximum(self._x_prev, lower), upper)
         self.stats.solves += 1
         try:
             x, f, success = self._solve(x0, params, lower, upper)
@@ -510,7 +523,7 @@ class GrooveBackend:
         if not (np.all(np.isfinite(x)) and math.isfinite(f)):
             return self._hold(q1, "solver returned non-finite values")
         x = np.minimum(np.maximum(x, lower), upper)  # bounds met to the solver's tolerance
-        if f > float(self._objective(q1, params)) + 1e-9 * max(1.0, abs(f)):
+        if f > float(self._objective(q_still, params)) + 1e-9 * max(1.0, abs(f)):
             return self._hold(q1, "solver ended above the objective of standing still")
         self.stats.capped += not success
         self._x_prev = x

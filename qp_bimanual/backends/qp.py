@@ -6,10 +6,17 @@ One tick solves
     s.t.    J_h Δq = e_h                          (hard tasks)
             q_min ≤ q + Δq ≤ q_max                (joint position limits)
             |Δq| ≤ v_max · dt                     (joint velocity limits, dt = tick)
-            d_ij + J_ij Δq ≥ margin   ∀ d_ij < trigger   (self-collision)
+            lo ≤ Δq ≤ hi                          (the tick's step box, when given:
+                                                   acceleration and braking bounds)
+            −J_d,ij Δq ≤ β_ij    (self-collision: pairs that could need braking
+                                  approach no faster than they can stop at the margin;
+                                  :class:`~qp_bimanual.tasks.SelfCollisionAvoidance`)
 
 and applies q ← q + Δq. There is no task gain: each solve tries to close the whole
 error, and the velocity limits are what bound the step (so ``dt`` must be the tick).
+With the controller's ``tracking_deceleration``, pose targets are moved towards their
+goals along a braking curve (:func:`~qp_bimanual.tasks.braking_target`) instead of
+jumping to them, so that acceleration-limited joints neither overshoot nor chatter.
 
 A hard task holds only to first order: the step leaves a second-order residual
 (~1e-5 m for a 2 mm/tick carry). For the hard relative pose of :class:`FixedOffset` the
@@ -24,8 +31,13 @@ which would still compute it, and re-created the next time it is switched on.
 
 Failure policy (a control loop must never crash nor emit an unsafe command):
 ``ok`` → on a solver failure retry with every hard task and constraint made soft
-(``soft_fallback``; position/velocity limits stay hard, and Δq = 0 satisfies them) →
-if that fails too, ``hold`` the current configuration (Δq = 0).
+(``soft_fallback``; the joint bounds stay hard, and a box is never empty) → if that
+fails too, ``hold`` the current configuration (Δq = 0; the controller's safety stage
+turns it into the deceleration the box allows).
+
+The step box goes to placo as its joint position limits, written in place into the
+model's limit vectors before each solve (q + lo, q + hi: placo reads them at every
+solve), which costs two vector writes and no extra constraint rows.
 """
 
 from __future__ import annotations
@@ -40,6 +52,7 @@ from qp_bimanual.deps import require
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.robot.loader import LoadedRobot
+from qp_bimanual.safety import ClearanceMonitor
 from qp_bimanual.tasks import (
     Constraint,
     EndEffectorPose,
@@ -53,6 +66,7 @@ from qp_bimanual.tasks import (
     SelfCollisionAvoidance,
     Task,
     TaskSet,
+    braking_target,
     relative_pose_error,
 )
 from qp_bimanual.tasks.base import blend_weight
@@ -125,11 +139,41 @@ class _Compiled:
         return (self,)
 
 
+class _TargetShaper:
+    """Braking-curve pose targets (:func:`~qp_bimanual.tasks.braking_target`) for one end
+    effector frame, remembering the goal of the previous tick."""
+
+    def __init__(self, wrapper: object, frame: str, steps: tuple[float, float] | None) -> None:
+        self.wrapper, self.frame, self.steps = wrapper, frame, steps
+        self.goal_prev: np.ndarray | None = None
+
+    def __call__(self, T_world_goal: np.ndarray) -> np.ndarray:
+        if self.steps is None:
+            return T_world_goal
+        target = braking_target(
+            self.wrapper.get_T_world_frame(self.frame), T_world_goal, self.goal_prev, *self.steps
+        )
+        self.goal_prev = np.array(T_world_goal, dtype=float)
+        return target
+
+
 class _CompiledPose(_Compiled):
+    def __init__(
+        self,
+        name: str,
+        make: Callable[[], object],
+        remove: Callable[[object], None],
+        shaper: _TargetShaper,
+    ) -> None:
+        super().__init__(name, make, remove)
+        self.shaper = shaper
+
     def update(self, spec: EndEffectorPose) -> None:
         self.configure(spec.priority, (spec.position_weight, spec.orientation_weight))
         if self.handle is not None:
-            self.handle.T_world_frame = spec.T_world_target
+            self.handle.T_world_frame = self.shaper(spec.T_world_target)
+        else:
+            self.shaper.goal_prev = None
 
 
 class _CompiledRegularization(_Compiled):
@@ -190,10 +234,16 @@ class _CompiledFixedOffset(_Compiled):
     soft with blended weights during a switching ramp (a hard equality cannot fade).
     """
 
-    def __init__(self, name: str, relative: _Compiled, proxies: tuple[_Compiled, ...]) -> None:
+    def __init__(
+        self,
+        name: str,
+        relative: _Compiled,
+        proxies: tuple[_Compiled, ...],
+        shapers: tuple[_TargetShaper, ...],
+    ) -> None:
         self.name, self.handle = name, None
         self.priority, self.weights, self.active = "", (), True
-        self.relative, self.proxies = relative, proxies
+        self.relative, self.proxies, self.shapers = relative, proxies, shapers
 
     def leaves(self) -> tuple[_Compiled, ...]:
         return (self.relative, *self.proxies)
@@ -222,8 +272,11 @@ class _CompiledFixedOffset(_Compiled):
         for proxy in self.proxies:
             proxy.configure("soft", weights)
         if a > 0.0:
-            for proxy, T_world_target in zip(self.proxies, spec.targets()):
-                proxy.handle.T_world_frame = T_world_target
+            for proxy, shape, T_world_target in zip(self.proxies, self.shapers, spec.targets()):
+                proxy.handle.T_world_frame = shape(T_world_target)
+        else:
+            for shape in self.shapers:
+                shape.goal_prev = None
 
     def disable(self) -> None:
         for leaf in self.leaves():
@@ -232,10 +285,62 @@ class _CompiledFixedOffset(_Compiled):
 
 
 class _CompiledSelfCollision(_Compiled):
+    """:class:`SelfCollisionAvoidance` as joint-space half-spaces A q⁺ ≤ b (placo's
+    ``JointSpaceHalfSpacesConstraint`` on the configuration after the step, nq columns),
+    one row per pair closer than the trigger, rebuilt every solve from the clearance
+    monitor's exact distances and distance Jacobians (see the class's braking curve).
+    placo's own self-collision constraint (d + J Δq ≥ margin) stops a pair dead at the
+    margin, which no acceleration-limited arm can do.
+    """
+
+    def __init__(self, name: str, backend: PlacoQPBackend) -> None:
+        self.backend = backend
+        nq = backend.robot.wrapper.model.nq
+        self._idle = (np.zeros((1, nq)), np.ones(1))  # 0 ≤ 1: no pair near
+        super().__init__(
+            name,
+            lambda: backend.solver.add_joint_space_half_spaces_constraint(*self._idle),
+            None,
+        )
+        self.spec: SelfCollisionAvoidance | None = None
+        self.rows = 0
+
     def update(self, spec: SelfCollisionAvoidance) -> None:
-        self.handle.self_collisions_margin = spec.margin
-        self.handle.self_collisions_trigger = spec.trigger
+        self.spec = spec
         self.configure(spec.priority, (1.0,))
+
+    def refresh(self, q: np.ndarray, step_lower: np.ndarray, step_upper: np.ndarray) -> None:
+        """Rows for the solve from controlled joints ``q`` within the step box."""
+        backend, spec = self.backend, self.spec
+        monitor = backend.clearance_monitor(spec.trigger)
+        monitor.update(q)
+        robot = backend.robot
+        reach = np.maximum(np.abs(step_lower), np.abs(step_upper))  # [rad] this tick
+        # pairs that could need braking, judged on the certified lower bounds (a fast arm
+        # must start braking beyond the trigger distance), then on exact distances
+        pairs = np.flatnonzero(
+            spec.may_bind(monitor.lower_bound, monitor.coefficients, reach, robot.a_max, backend.dt)
+        )
+        distance = monitor.make_exact(pairs)
+        lipschitz = monitor.coefficients[pairs]
+        binding = spec.may_bind(distance, lipschitz, reach, robot.a_max, backend.dt)
+        pairs, distance, lipschitz = pairs[binding], distance[binding], lipschitz[binding]
+        self.rows = len(pairs)
+        if not len(pairs):
+            self.handle.A, self.handle.b = self._idle
+            return
+        # ∂d/∂q (k, n), and how far the witness points move relative to each other this
+        # tick if the joints keep their step (the box's centre), plus as much as the box
+        # lets them change it
+        J, sliding = monitor.distance_jacobians(pairs, 0.5 * (step_lower + step_upper))
+        motion = sliding + lipschitz @ (0.5 * (step_upper - step_lower))
+        bound = spec.approach_bounds(
+            distance, J, robot.a_max, step_lower, step_upper, backend.dt, motion
+        )
+        A = np.zeros((len(pairs), self._idle[0].shape[1]))
+        A[:, robot.q_index] = -J
+        self.handle.A = A
+        self.handle.b = bound - J @ q  # −J (q⁺ − q) ≤ bound
 
 
 class PlacoQPBackend:
@@ -246,8 +351,15 @@ class PlacoQPBackend:
         dt: tick [s]; placo scales the velocity limits by it.
     """
 
-    def __init__(self, robot: LoadedRobot, dt: float) -> None:
+    def __init__(
+        self,
+        robot: LoadedRobot,
+        dt: float,
+        clearance: ClearanceMonitor | None = None,
+        tracking_deceleration: tuple[float, float] | None = None,
+    ) -> None:
         placo = require("placo", "the QP IK backend")
+        self.tracking_deceleration = tracking_deceleration
         if not (math.isfinite(dt) and dt > 0):
             raise ConfigError(f"PlacoQPBackend: dt must be > 0 s, got {dt}")
         self.robot = robot
@@ -258,9 +370,11 @@ class PlacoQPBackend:
         self.solver.enable_joint_limits(True)
         self.solver.enable_velocity_limits(True)
         self._limits_enabled = (True, True)
-        v = robot.v_index  # a slice when contiguous: cheaper than fancy indexing
-        contiguous = len(v) and np.array_equal(v, np.arange(v[0], v[0] + len(v)))
-        self._v_cols = slice(int(v[0]), int(v[0]) + len(v)) if contiguous else v
+        self._v_cols, self._q_cols = robot.v_cols, robot.q_cols
+        model = robot.wrapper.model
+        self._model_lower, self._model_upper = model.lowerPositionLimit, model.upperPositionLimit
+        self._step_box: tuple[np.ndarray, np.ndarray] | None = None
+        self._clearance = clearance
         self._structure: tuple[int, ...] = ()
         self._bound: list[tuple[_Compiled, Task | Constraint]] = []
         self._compiled: dict[str, _Compiled] = {}
@@ -276,7 +390,19 @@ class PlacoQPBackend:
 
     # -- compilation -------------------------------------------------------------------
     def _make_pose(self, spec: EndEffectorPose) -> _Compiled:
-        return _CompiledPose(spec.name, self._frame_task_maker(spec.side), self.solver.remove_task)
+        return _CompiledPose(
+            spec.name,
+            self._frame_task_maker(spec.side),
+            self.solver.remove_task,
+            self._shaper(spec.side),
+        )
+
+    def _shaper(self, side: Side) -> _TargetShaper:
+        steps = None
+        if self.tracking_deceleration is not None:
+            linear, angular = self.tracking_deceleration
+            steps = (linear * self.dt**2, angular * self.dt**2)
+        return _TargetShaper(self.robot.wrapper, self.robot.ee_frame(side), steps)
 
     def _make_velocity(self, spec: EndEffectorVelocity) -> _Compiled:
         frame = self.robot.ee_frame(spec.side)
@@ -303,7 +429,9 @@ class PlacoQPBackend:
             )
             for side in SIDES
         )
-        return _CompiledFixedOffset(spec.name, relative, proxies)
+        return _CompiledFixedOffset(
+            spec.name, relative, proxies, tuple(self._shaper(side) for side in SIDES)
+        )
 
     def _frame_task_maker(self, side: Side) -> Callable[[], object]:
         frame = self.robot.ee_frame(side)
@@ -332,9 +460,14 @@ class PlacoQPBackend:
         )
 
     def _make_self_collision(self, spec: SelfCollisionAvoidance) -> _Compiled:
-        return _CompiledSelfCollision(
-            spec.name, self.solver.add_avoid_self_collisions_constraint, None
-        )
+        return _CompiledSelfCollision(spec.name, self)
+
+    def clearance_monitor(self, exact_below: float) -> ClearanceMonitor:
+        """The clearance monitor the self-collision rows read (the controller's, shared
+        with its safety check, or one of the backend's own)."""
+        if self._clearance is None or self._clearance.exact_below < exact_below:
+            self._clearance = ClearanceMonitor(self.robot, exact_below)
+        return self._clearance
 
     def _compile(self, spec: Task | Constraint) -> _Compiled:
         factory = self._factories.get(type(spec))
@@ -399,14 +532,36 @@ class PlacoQPBackend:
             return None, "solver returned non-finite joint positions"
         return q, ""
 
-    def solve(self, task_set: TaskSet) -> QPResult:
+    def solve(
+        self,
+        task_set: TaskSet,
+        step_lower: np.ndarray | None = None,
+        step_upper: np.ndarray | None = None,
+    ) -> QPResult:
         """One IK step from the model's current configuration (kinematics up to date).
 
-        Returns the new controlled joint positions; the model's ``state.q`` is left at
-        the result (``hold``: unchanged).
+        ``step_lower``/``step_upper`` [rad]: the tick's admissible step box
+        (:class:`~qp_bimanual.tasks.StepBounds`), enforced as hard bounds; without them
+        the joint limits are the robot's and the velocity limits v_max·dt. Returns the
+        new controlled joint positions; the model's ``state.q`` is left at the result
+        (``hold``: unchanged).
         """
         self._sync(task_set)
         q_start_full = self.robot.wrapper.state.q.copy()  # the binding returns a view
+        q_start = q_start_full[self._q_cols]
+        self._set_step_box(q_start, step_lower, step_upper)
+        for compiled, _ in self._bound:
+            if isinstance(compiled, _CompiledSelfCollision) and compiled.active:
+                if self._step_box is None:
+                    robot = self.robot
+                    step = robot.v_max * self.dt
+                    box = (
+                        np.maximum(robot.q_lower - q_start, -step),
+                        np.minimum(robot.q_upper - q_start, step),
+                    )
+                else:
+                    box = self._step_box
+                compiled.refresh(q_start, *box)
         q, error = self._try_solve(q_start_full)
         if q is not None:
             for compiled in self._compiled.values():
@@ -424,6 +579,21 @@ class PlacoQPBackend:
             q_start_full[self.robot.q_index].copy(), "hold", f"{error}; fallback: {error2}"
         )
 
+    def _set_step_box(
+        self, q: np.ndarray, step_lower: np.ndarray | None, step_upper: np.ndarray | None
+    ) -> None:
+        robot = self.robot
+        if step_lower is None or step_upper is None:
+            if self._step_box is None:
+                return
+            self._model_lower[self._q_cols] = robot.q_lower
+            self._model_upper[self._q_cols] = robot.q_upper
+            self._step_box = None
+            return
+        self._model_lower[self._q_cols] = q + step_lower
+        self._model_upper[self._q_cols] = q + step_upper
+        self._step_box = (step_lower, step_upper)
+
     def _project_relative(
         self, compiled: _CompiledFixedOffset, q_start_full: np.ndarray
     ) -> np.ndarray:
@@ -434,9 +604,12 @@ class PlacoQPBackend:
         right, left = robot.ee_frame(Side.RIGHT), robot.ee_frame(Side.LEFT)
         T_right_left = compiled.relative.handle.T_a_b
         q_start = q_start_full[robot.q_index]
-        step = robot.v_max * self.dt
-        lower = np.maximum(robot.q_lower, q_start - step)
-        upper = np.minimum(robot.q_upper, q_start + step)
+        if self._step_box is None:
+            step = robot.v_max * self.dt
+            lower = np.maximum(robot.q_lower, q_start - step)
+            upper = np.minimum(robot.q_upper, q_start + step)
+        else:
+            lower, upper = q_start + self._step_box[0], q_start + self._step_box[1]
         q_full = wrapper.state.q.copy()
         get = wrapper.get_T_world_frame
         for _ in range(PROJECTION_ITERATIONS):

@@ -12,7 +12,6 @@ statistics as arrays) still load, as the ``paper`` feature set.
 from __future__ import annotations
 
 import json
-import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -22,6 +21,7 @@ from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier.lstm import LSTMWeights
 from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import FeatureConfig
+from qp_bimanual.guards import check_input_file, load_npz
 
 CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/2"
 FORMAT_1 = "qp-bimanual/action-lstm/1"  # six paper features, statistics as arrays
@@ -116,19 +116,24 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
     """Read a model file; a missing, corrupt or incompatible file raises
     :class:`ModelFileError` saying which and what to do."""
     path = Path(path)
-    if not path.is_file():
-        raise ModelFileError(path, "no such model file (train one with `qp-bimanual train`)")
-    try:
-        with np.load(path, allow_pickle=False) as data:
-            contents = {name: data[name] for name in data.files}
-    except (OSError, ValueError, zipfile.BadZipFile, EOFError) as exc:
-        raise ModelFileError(path, f"not a readable .npz model file ({exc})") from exc
+
+    def fail(problem: str) -> ModelFileError:
+        return ModelFileError(path, problem)
+
+    if not path.exists():
+        raise fail("no such model file (train one with `qp-bimanual train`)")
+    check_input_file(path, fail, "model file")
+    # header-checked, pickle-free loading: sizes are checked before anything is allocated
+    contents = load_npz(path, lambda problem: fail(f"model file: {problem}"))
     if "header" not in contents:
         raise ModelFileError(path, "not a qp-bimanual model: missing ['header']")
+    header_array = contents["header"]
+    if header_array.dtype.kind != "U" or header_array.shape != ():
+        raise fail(f"corrupt header (a JSON text expected, got a {header_array.dtype} array)")
     try:
-        header = json.loads(str(contents["header"]))
-    except json.JSONDecodeError as exc:
-        raise ModelFileError(path, f"corrupt header ({exc})") from exc
+        header = json.loads(str(header_array))
+    except (json.JSONDecodeError, RecursionError) as exc:
+        raise ModelFileError(path, f"corrupt header ({type(exc).__name__}: {exc})") from None
     if not isinstance(header, dict):
         raise ModelFileError(path, f"corrupt header (a JSON object expected, got {header!r})")
     fmt = header.get("format")
@@ -143,7 +148,11 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
     if missing:
         raise ModelFileError(path, f"not a qp-bimanual model: missing {missing}")
     try:
+        for k in _WEIGHTS:
+            if contents[k].dtype.kind not in "fiu":
+                raise ConfigError(f"weights {k!r} have non-numeric dtype {contents[k].dtype}")
         weights = LSTMWeights(**{k: contents[k].astype(float) for k in _WEIGHTS})
+        _check_hidden_size(weights, header)
         if fmt == FORMAT_1:  # stated default: the six paper features, statistics as arrays
             features = FeatureConfig.from_dict(header["feature_config"])
             mean, std = contents["feature_mean"], contents["feature_std"]
@@ -155,7 +164,7 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
             weights=weights,
             feature_mean=np.asarray(mean, dtype=float),
             feature_std=np.asarray(std, dtype=float),
-            labels=tuple(header["labels"]),
+            labels=_labels(header["labels"]),
             window=_integer(header["window"], "window"),
             rate_hz=_rate(header["rate_hz"]),
             feature_config=features,
@@ -163,12 +172,34 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
             train_config=dict(header.get("train_config", {})),
             metrics=dict(header.get("metrics", {})),
         )
-    except (ConfigError, KeyError, TypeError, ValueError) as exc:
+    except (ConfigError, KeyError, TypeError, ValueError, AttributeError, ArithmeticError) as exc:
         raise ModelFileError(path, f"incompatible model ({exc})") from exc
 
 
 MAX_WINDOW = 10_000  # [steps] a vote window beyond this is a corrupt file, not a model
-MAX_RATE_HZ = 10_000.0  # [Hz]
+MAX_RATE_HZ = 10_000.0  # [Hz] model clock: 1 Hz to 10 kHz (1e9 would hang, 1e-300 never tick)
+MAX_HIDDEN_SIZE = 1024  # [units] the paper's LSTM has 30; larger is a corrupt file
+MAX_LAYERS = 1  # the NumPy inference runs one LSTM layer
+
+
+def _labels(value: object) -> tuple[str, ...]:
+    if not (isinstance(value, list) and all(isinstance(v, str) for v in value)):
+        raise ConfigError(f"labels must be a list of class names, got {value!r}")
+    return tuple(value)
+
+
+def _check_hidden_size(weights: LSTMWeights, header: dict) -> None:
+    """Hidden size within [1, MAX_HIDDEN_SIZE] and as the header states; one layer."""
+    if not 1 <= weights.hidden_size <= MAX_HIDDEN_SIZE:
+        raise ConfigError(f"hidden size {weights.hidden_size} is not in [1, {MAX_HIDDEN_SIZE}]")
+    stated = header.get("hidden_size", weights.hidden_size)
+    if isinstance(stated, bool) or stated != weights.hidden_size:
+        raise ConfigError(
+            f"header hidden_size {stated!r} differs from the weights' {weights.hidden_size}"
+        )
+    layers = header.get("layers", header.get("num_layers", 1))
+    if isinstance(layers, bool) or layers != MAX_LAYERS:
+        raise ConfigError(f"layers must be {MAX_LAYERS} (one LSTM layer), got {layers!r}")
 
 
 def _integer(value: object, name: str) -> int:

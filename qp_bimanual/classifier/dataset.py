@@ -11,6 +11,7 @@ one, as ``<folder>/operator_<id>`` (several generated folders number their opera
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,8 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX
-from qp_bimanual.errors import ConfigError
+from qp_bimanual.errors import ConfigError, TrajectoryFileError
 from qp_bimanual.features import FeatureConfig, clocked_features
+from qp_bimanual.guards import tick_count
 from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
 
 UNLABELLED = -1  # label index of samples without a label (ignored by loss and metrics)
@@ -86,6 +88,13 @@ def sequence_from_trajectory(
 ) -> LabelledSequence:
     """Features on the ``rate_hz`` model clock and label indices of one recording."""
     name = name or str(trajectory.path or "trajectory")
+    # at most MAX_TICKS model-clock steps: a file spanning 1e6 s is refused, not allocated
+    tick_count(
+        trajectory.duration,
+        1.0 / rate_hz,
+        lambda problem: TrajectoryFileError(name, f"{problem} (model clock {rate_hz:g} Hz)"),
+        "split the recording",
+    )
     t_tick, features, sample_tick = clocked_features(
         trajectory.t,
         trajectory.position,
@@ -115,7 +124,7 @@ def trajectory_files(paths: Iterable[str | Path]) -> list[Path]:
     for path in map(Path, paths):
         if path.is_dir():
             out += sorted(p for p in path.iterdir() if p.suffix.lower() in TRAJECTORY_SUFFIXES)
-        elif path.is_file():
+        elif path.is_file() or os.path.lexists(path):  # special files: read_trajectory refuses
             out.append(path)
         else:
             raise ConfigError(f"{path}: no such file or folder")
@@ -134,7 +143,8 @@ def _operators_from_manifest(folder: Path) -> dict[str, str]:
             str(e["file"]): f"{folder.name}/operator_{e['id']}"
             for e in data.get("operator_records", [])
         }
-    except (json.JSONDecodeError, KeyError, TypeError) as exc:
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError, KeyError, TypeError,
+            AttributeError) as exc:  # fmt: skip
         raise ConfigError(f"{manifest}: unreadable manifest ({exc})") from exc
 
 

@@ -3,6 +3,7 @@ over ω."""
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 import numpy as np
@@ -45,12 +46,19 @@ class ActionClassifier:
 
     def reset(self) -> None:
         """Zero state, empty vote (the start of a recording or session)."""
+        self.non_finite_rows = 0  # feature rows refused for a non-finite LSTM step
         self._h = np.zeros(self._w.hidden_size)
         self._c = np.zeros(self._w.hidden_size)
         self._votes = VoteWindow(self.window, len(self.labels))
         self._clock.reset()
         self._rule.reset()
         self.decision = (NULL_LABEL, np.full(len(self.labels), 1.0 / len(self.labels)))
+
+    def restart_stream(self) -> None:
+        """Restart the feature stream (filters, velocity history, model clock) at the next
+        valid sample, keeping the LSTM state and the vote: after a tracker jump or lost
+        tracking the hands' motion across the gap is not motion."""
+        self._clock.reset()
 
     def update(self, frame: HandFrame) -> tuple[str, np.ndarray]:
         """(label, voted probabilities (C,)) in force after the hand sample ``frame``
@@ -62,6 +70,14 @@ class ActionClassifier:
     def step(self, feature_row: np.ndarray) -> tuple[str, np.ndarray]:
         """(label, voted probabilities (C,)) after the row (6,) of this tick."""
         x = (feature_row - self._mean) / self._std
-        y, self._h, self._c = lstm_step(self._w, x, self._h, self._c)
+        y, h, c = lstm_step(self._w, x, self._h, self._c)
+        if not math.isfinite(float(h.sum() + c.sum() + y.sum())):
+            # a non-finite row (or overflow) never enters the state: skip the tick and
+            # recover from a zero state, as at the start of a session
+            self.non_finite_rows += 1
+            self._h = np.zeros_like(self._h)
+            self._c = np.zeros_like(self._c)
+            return self.decision
+        self._h, self._c = h, c
         voted = self._votes.push(y)
         return self.labels[self._rule.push(voted)], voted

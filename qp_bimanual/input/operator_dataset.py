@@ -10,7 +10,6 @@ families share this file writer and nothing of their motion models.
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from collections.abc import Callable, Iterable
@@ -20,6 +19,7 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.guards import json_text, tick_count
 from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
 
 MANIFEST_NAME = "manifest.json"
@@ -76,7 +76,8 @@ def sample_times(
     jitter = _fraction("jitter", jitter)
     drop = _fraction("drop_probability", drop_probability)
     period = 1.0 / rate
-    n = int(math.floor(duration * rate + 1e-9)) + 1
+    # at most MAX_TICKS samples: a 1e308 s request is refused, not overflowed
+    n = tick_count(duration, period, lambda problem: ConfigError(f"duration_s: {problem}"))
     t = np.arange(n) * period
     if jitter > 0.0:
         t = t + np.clip(rng.normal(0.0, jitter * period, n), -0.49 * period, 0.49 * period)
@@ -162,5 +163,5 @@ def write_operator_dataset(
         },
         "operator_records": records,
     }
-    (out / MANIFEST_NAME).write_text(json.dumps(manifest, indent=2) + "\n", encoding="utf-8")
+    (out / MANIFEST_NAME).write_text(json_text(manifest) + "\n", encoding="utf-8")
     return paths

@@ -69,6 +69,7 @@ from scipy.special import betainc
 
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.guards import tick_count
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.mirror_movement import add_mirror_movement
 from qp_bimanual.input.operator_dataset import MANIFEST_NAME, class_counts, write_operator_dataset
@@ -1615,7 +1616,8 @@ def _sample_times(
     drop = float(drop_probability)
     if not 0.0 <= drop < 1.0:
         raise ConfigError(f"drop_probability must be in [0, 1), got {drop_probability!r}")
-    n = int(math.floor(duration * rate + 1e-9)) + 1
+    # at most MAX_TICKS samples: a 1e308 s request is refused, not overflowed
+    n = tick_count(duration, 1.0 / rate, lambda problem: ConfigError(f"duration: {problem}"))
     t = np.arange(n) / rate
     if jitter > 0.0:
         noise = rng(2).normal(0.0, jitter, n)

@@ -4,9 +4,14 @@ CSV columns (extra columns are ignored, ``label`` is optional)::
 
     t,left_x,left_y,left_z,left_qx,left_qy,left_qz,left_qw,right_x,...,right_qw[,label]
 
-``t`` in seconds, strictly increasing; positions in metres and quaternions (x, y, z, w) in
-the operator's tracking frame. A NaN/Inf value or a zero quaternion does not reject the
-file: that hand's sample is kept and marked invalid (:meth:`HandFrame.from_poses` rules).
+``t`` in seconds, strictly increasing, finite, |t| <= ``MAX_ABS_TIME_S`` (1e10 s) and
+with no gap longer than ``MAX_SAMPLE_GAP_S`` (60 s) between consecutive samples
+(:mod:`qp_bimanual.guards`); positions in metres and quaternions (x, y, z, w) in the
+operator's tracking frame. Numbers are ASCII decimal or scientific notation (no
+underscores, no full-width digits). A NaN/Inf value (``nan``, ``inf``) or a zero
+quaternion does not reject the file: that hand's sample is kept and marked invalid
+(:meth:`HandFrame.from_poses` rules). Only regular files are read (a FIFO, device or
+socket is refused before it is opened).
 
 Error rows: for a CSV, ``row`` in :class:`TrajectoryFileError` is the line number in the
 file (the header is row 1, the first sample row 2); for an NPZ it is the 1-based sample
@@ -18,8 +23,8 @@ from __future__ import annotations
 
 import csv
 import os
-import zipfile
-from collections.abc import Sequence
+import warnings
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import NoReturn
@@ -28,6 +33,14 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.errors import TrajectoryFileError
+from qp_bimanual.guards import (
+    MAX_ABS_TIME_S,
+    MAX_SAMPLE_GAP_S,
+    check_input_file,
+    float_lenient_text,
+    load_npz,
+    parse_float,
+)
 from qp_bimanual.hands import SIDES, HandFrame
 
 POSE_FIELDS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
@@ -151,21 +164,23 @@ class HandTrajectory:
         )
 
 
-def read_trajectory(path: str | os.PathLike[str]) -> HandTrajectory:
+def read_trajectory(
+    path: str | os.PathLike[str], *, allow_torn_tail: bool = False
+) -> HandTrajectory:
     """Read a ``.csv`` or ``.npz`` hand-trajectory file (SPEC section 9).
 
     Raises :class:`TrajectoryFileError` naming the file, the row (CSV: line number,
-    header = 1; NPZ: 1-based sample number) and the problem.
+    header = 1; NPZ: 1-based sample number) and the problem. ``allow_torn_tail`` (CSV):
+    a last line without a line end (its writer was killed mid-row) is dropped with a
+    warning naming the file and row instead of being parsed (it may be cut anywhere,
+    even inside a number).
     """
     p = Path(path)
     suffix = p.suffix.lower()
     if suffix not in (".csv", ".npz"):
         raise TrajectoryFileError(p, f"unsupported file type {p.suffix!r} (expected .csv or .npz)")
-    if not p.exists():
-        raise TrajectoryFileError(p, "file not found")
-    if p.is_dir():
-        raise TrajectoryFileError(p, "is a directory, not a trajectory file")
-    return _read_csv(p) if suffix == ".csv" else _read_npz(p)
+    check_input_file(p, lambda problem: TrajectoryFileError(p, problem), "trajectory file")
+    return _read_csv(p, allow_torn_tail) if suffix == ".csv" else _read_npz(p)
 
 
 def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None:
@@ -244,7 +259,17 @@ def _check_times(path: object, t: np.ndarray, rows: np.ndarray) -> None:
     if bad.size:
         i = int(bad[0])
         raise TrajectoryFileError(path, f"time t is not finite ({float(t[i])!r})", int(rows[i]))
-    back = np.flatnonzero(np.diff(t) <= 0.0)
+    huge = np.flatnonzero(np.abs(t) > MAX_ABS_TIME_S)
+    if huge.size:
+        i = int(huge[0])
+        raise TrajectoryFileError(
+            path,
+            f"time {float(t[i])!r} s is beyond the maximum |t| of {MAX_ABS_TIME_S:g} s "
+            "(shift the time stamps to start near 0)",
+            int(rows[i]),
+        )
+    gaps = np.diff(t)
+    back = np.flatnonzero(gaps <= 0.0)
     if back.size:
         i = int(back[0]) + 1
         raise TrajectoryFileError(
@@ -253,33 +278,57 @@ def _check_times(path: object, t: np.ndarray, rows: np.ndarray) -> None:
             "(t must be strictly increasing)",
             int(rows[i]),
         )
+    long_gaps = np.flatnonzero(gaps > MAX_SAMPLE_GAP_S)
+    if long_gaps.size:
+        i = int(long_gaps[0]) + 1
+        raise TrajectoryFileError(
+            path,
+            f"time {float(t[i])!r} s is {float(gaps[i - 1]):g} s after the previous sample, "
+            f"more than the maximum gap of {MAX_SAMPLE_GAP_S:g} s (a tracker outage that long "
+            "is a new session: split the file there)",
+            int(rows[i]),
+        )
 
 
 def _bad_value(
     path: Path, line: int, row: list[str], header: list[str], idx: list[int]
 ) -> NoReturn:
-    """Raise for the first cell of ``row`` (at columns ``idx``) that is not a float."""
+    """Raise for the first cell of ``row`` (at columns ``idx``) that is not a number in
+    ASCII decimal or scientific notation (or nan/inf)."""
     for j in idx:
         cell = row[j]
         try:
-            float(cell)
+            parse_float(cell, allow_non_finite=True)
         except ValueError:
             problem = (
                 f"empty value in column {header[j]!r}"
                 if not cell.strip()
-                else f"non-numeric value {cell!r} in column {header[j]!r}"
+                else f"non-numeric value {cell!r} in column {header[j]!r} (expected ASCII "
+                "decimal or scientific notation, e.g. 0.327 or 3.27e-1, or nan)"
             )
             raise TrajectoryFileError(path, problem, line) from None
     raise AssertionError("unreachable: no bad cell found")  # pragma: no cover
 
 
-def _read_csv(path: Path) -> HandTrajectory:
+def complete_lines(lines: Iterable[str], torn: list[str]) -> Iterator[str]:
+    """The lines of ``lines`` up to one without a line end (a torn last line), which is
+    appended to ``torn`` instead of being yielded."""
+    for text in lines:
+        if not text.endswith("\n"):
+            torn.append(text)
+            return
+        yield text
+
+
+def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
     values: list[list[float]] = []
     lines: list[int] = []
     labels: list[str | None] = []
+    torn: list[str] = []
+    reader = None
     try:
         with open(path, newline="", encoding="utf-8-sig") as f:
-            reader = csv.reader(f)
+            reader = csv.reader(complete_lines(f, torn) if allow_torn_tail else f)
             header = next(reader, None)
             if header is None:
                 raise TrajectoryFileError(
@@ -307,8 +356,11 @@ def _read_csv(path: Path) -> HandTrajectory:
                     raise TrajectoryFileError(
                         path, f"row has {len(row)} fields but the header has {ncols}", line
                     )
+                cells = [row[j] for j in idx]
                 try:
-                    values.append([float(row[j]) for j in idx])
+                    if float_lenient_text("".join(cells)):
+                        raise ValueError("not strict ASCII decimal notation")
+                    values.append([float(c) for c in cells])
                 except ValueError:
                     _bad_value(path, line, row, header, idx)
                 lines.append(line)
@@ -321,7 +373,17 @@ def _read_csv(path: Path) -> HandTrajectory:
     except UnicodeDecodeError as exc:
         raise TrajectoryFileError(path, f"not a UTF-8 text file ({exc.reason})") from None
     except csv.Error as exc:
-        raise TrajectoryFileError(path, f"malformed CSV ({exc})", reader.line_num) from None
+        row = reader.line_num if reader is not None else None
+        raise TrajectoryFileError(path, f"malformed CSV ({exc})", row) from None
+    except OSError as exc:
+        raise TrajectoryFileError(path, f"cannot be read ({exc.strerror or exc})") from None
+    if torn:
+        row = (reader.line_num if reader is not None else 0) + 1
+        warnings.warn(
+            f"{path}, row {row}: torn last row (no line end: the writer was stopped "
+            f"mid-row) dropped; read the {len(values)} intact rows before it",
+            stacklevel=3,
+        )
     if not values:
         raise TrajectoryFileError(path, "no data rows after the header")
     data = np.array(values, dtype=float)
@@ -337,17 +399,8 @@ def _read_csv(path: Path) -> HandTrajectory:
 
 
 def _read_npz(path: Path) -> HandTrajectory:
-    if not zipfile.is_zipfile(path):
-        raise TrajectoryFileError(path, "not a readable .npz archive (not a zip file)")
-    try:
-        with np.load(path, allow_pickle=False) as npz:
-            arrays = {name: npz[name] for name in npz.files}
-    except (zipfile.BadZipFile, OSError, EOFError) as exc:
-        raise TrajectoryFileError(path, f"not a readable .npz archive ({exc})") from None
-    except ValueError:  # object arrays need pickle, which is refused
-        raise TrajectoryFileError(
-            path, "holds an object (pickled) array; arrays must be numeric or strings"
-        ) from None
+    # header-checked, pickle-free loading (qp_bimanual.guards.load_npz)
+    arrays = load_npz(path, lambda problem: TrajectoryFileError(path, problem))
     missing = [name for name in NPZ_ARRAYS if name not in arrays]
     if missing:
         raise TrajectoryFileError(
@@ -356,7 +409,8 @@ def _read_npz(path: Path) -> HandTrajectory:
         )
     for name in NPZ_ARRAYS:
         a = arrays[name]
-        if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)):
+        # real numbers only (kind f/i/u: not bool, complex, timedelta64, structured)
+        if a.dtype.kind not in "fiu" or a.dtype.fields is not None:
             raise TrajectoryFileError(path, f"array {name!r} has non-numeric dtype {a.dtype}")
     t = arrays[TIME_COLUMN]
     if t.ndim != 1:
@@ -386,7 +440,10 @@ def _read_npz(path: Path) -> HandTrajectory:
             raise TrajectoryFileError(path, f"array 'label' must hold strings, not {a.dtype}")
         if a.shape != (n,):
             raise TrajectoryFileError(path, f"array 'label' has shape {a.shape}, expected ({n},)")
-        decoded = a.astype(str).tolist()
+        try:
+            decoded = a.astype(str).tolist()
+        except UnicodeDecodeError:
+            raise TrajectoryFileError(path, "array 'label' is not ASCII/UTF-8 text") from None
         out_labels: list[str | None] = []
         for i, cell in enumerate(decoded):
             cell = cell.strip()

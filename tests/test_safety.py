@@ -1,0 +1,388 @@
+"""The safety layer: the step box (position, velocity, acceleration, braking), braking-curve
+targets, the clearance monitor, and the controller's guarantees under faults."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import REST_HANDS, hand_frame
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qp_bimanual.controller import ControllerConfig, SharedController
+from qp_bimanual.hands import SIDES, HandFrame, Side
+from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
+from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor
+from qp_bimanual.tasks import StepBounds, braking_step, braking_target
+
+DT = 0.01  # [s]
+
+
+def _reference_box(q, step_prev, q_min, q_max, v_max, a_max, dt):
+    """StepBounds written out joint by joint, the slow obvious way."""
+    lo, hi = [], []
+    for j in range(len(q)):
+        a = a_max[j] * dt * dt
+        brake_up = max(0.0, math.sqrt(2 * a * max(q_max[j] - q[j], 0.0)) - a / 2)
+        brake_down = max(0.0, math.sqrt(2 * a * max(q[j] - q_min[j], 0.0)) - a / 2)
+        lo.append(max(q_min[j] - q[j], -v_max[j] * dt, step_prev[j] - a, -brake_down))
+        hi.append(min(q_max[j] - q[j], v_max[j] * dt, step_prev[j] + a, brake_up))
+    return np.array(lo), np.array(hi)
+
+
+def test_step_box_matches_the_joint_by_joint_reference_and_is_never_empty() -> None:
+    """Random walks that take random steps inside the box (the extreme ends included)
+    meet the reference box on every tick, never find it empty, and so never leave the
+    position limits, exceed v_max or change their step by more than a_max·dt²."""
+    rng = np.random.default_rng(0)
+    n = 7
+    q_min, q_max = -rng.uniform(0.5, 2.0, n), rng.uniform(0.5, 2.0, n)
+    v_max, a_max = rng.uniform(1.0, 3.0, n), rng.uniform(5.0, 30.0, n)
+    box = StepBounds(q_min, q_max, v_max, a_max, DT)
+    for _ in range(20):
+        q, step = rng.uniform(q_min, q_max), np.zeros(n)
+        for _ in range(400):
+            lo, hi = box(q, step)
+            ref_lo, ref_hi = _reference_box(q, step, q_min, q_max, v_max, a_max, DT)
+            np.testing.assert_allclose(lo, ref_lo, atol=1e-12)
+            np.testing.assert_allclose(hi, ref_hi, atol=1e-12)
+            assert np.all(lo <= hi + 1e-12)
+            choice = rng.random(n)
+            new = np.where(choice < 0.3, lo, np.where(choice < 0.6, hi, rng.uniform(lo, hi)))
+            assert np.all(np.abs(new - step) <= a_max * DT * DT + 1e-12)
+            q, step = q + new, new
+            assert np.all(q >= q_min - 1e-12) and np.all(q <= q_max + 1e-12)
+
+
+def test_braking_bound_stops_a_joint_at_its_limit() -> None:
+    """A joint pushed at full speed towards its limit, always taking the largest step the
+    box allows, stops at the limit without ever overshooting or braking harder than
+    a_max (the braking bound is recursively feasible)."""
+    a_max, v_max = np.array([20.0]), np.array([2.5])
+    box = StepBounds(np.array([-1.0]), np.array([1.0]), v_max, a_max, DT)
+    q, step = np.array([-1.0]), np.zeros(1)
+    for _ in range(300):
+        lo, hi = box(q, step)
+        assert lo[0] <= hi[0] + 1e-12
+        new = hi
+        assert abs(new[0] - step[0]) <= a_max[0] * DT * DT + 1e-12
+        q, step = q + new, new
+        assert q[0] <= 1.0 + 1e-12
+    assert q[0] > 1.0 - 1e-3 and abs(step[0]) < 1e-9  # it got there and stopped
+    assert float(braking_step(np.array(0.0), np.array(1e-3))) == 0.0
+
+
+def _pose(p, angle=0.0):
+    T = np.eye(4)
+    c, s = math.cos(angle), math.sin(angle)
+    T[:3, :3] = [[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]
+    T[:3, 3] = p
+    return T
+
+
+def test_braking_target_follows_a_reachable_goal_exactly_and_brakes_on_a_far_one() -> None:
+    """A small error is closed at once (the target is the goal); a large one moves the
+    target only along the braking curve, in the error's direction."""
+    a_lin, a_ang = 3.0 * DT**2, 10.0 * DT**2
+    ee = _pose([0.3, 0.0, 1.0])
+    near = _pose([0.3 + 0.4 * a_lin, 0.0, 1.0], 0.4 * a_ang)
+    np.testing.assert_allclose(braking_target(ee, near, near, a_lin, a_ang), near, atol=1e-12)
+    far = _pose([0.4, 0.0, 1.0], 0.5)
+    target = braking_target(ee, far, far, a_lin, a_ang)
+    step = target[:3, 3] - ee[:3, 3]
+    expected = math.sqrt(2 * a_lin * 0.1) - a_lin / 2
+    np.testing.assert_allclose(step, [expected, 0.0, 0.0], atol=1e-12)
+    angle = math.atan2(target[1, 0], target[0, 0])
+    assert 0.0 < angle == pytest.approx(math.sqrt(2 * a_ang * 0.5) - a_ang / 2, abs=1e-9)
+    # a goal in motion: its own motion is followed on top of the braking step
+    moved = _pose([0.4 + 0.01, 0.0, 1.0], 0.5)
+    target2 = braking_target(ee, moved, far, a_lin, a_ang)
+    np.testing.assert_allclose(target2[:3, 3] - target[:3, 3], [0.01, 0.0, 0.0], atol=1e-12)
+
+
+def test_a_goal_step_is_reached_without_overshoot_or_chatter(default_robot) -> None:
+    """A 3 cm goal step (below the jump guard) is reached within 0.5 s, overshoots it
+    by under 1 mm, never exceeds a_max, and leaves the arm at rest (no bang-bang)."""
+    controller = SharedController(default_robot, ControllerConfig(self_collision=False))
+    for k in range(20):
+        controller.step(hand_frame(k * DT, REST_HANDS))
+    start = controller.T_world_ee[Side.LEFT, :3, 3].copy()
+    hands = REST_HANDS.copy()
+    hands[Side.LEFT, 0] += 0.03
+    errors, steps = [], [controller.dq_step.copy()]
+    for k in range(20, 120):
+        command = controller.step(hand_frame(k * DT, hands))
+        errors.append(command.T_world_ee[Side.LEFT, :3, 3] - start)
+        steps.append(controller.dq_step.copy())
+    progress = np.array(errors)[:, 0]
+    assert progress.max() < 0.03 + 1e-3
+    assert abs(progress[50] - 0.03) < 5e-4  # there within 0.5 s
+    accel = np.abs(np.diff(np.array(steps), axis=0)) / DT**2
+    assert np.all(accel <= default_robot.a_max + 1e-6)
+    assert np.abs(steps[-1]).max() < 1e-5
+
+
+def test_a_failed_solve_decelerates_within_the_acceleration_limit(default_robot) -> None:
+    """When the QP fails (a hold), the command decelerates at most by a_max·dt² per tick
+    instead of stopping dead, and the arm comes to rest."""
+    controller = SharedController(default_robot, ControllerConfig(self_collision=False))
+    for k in range(60):
+        moving = REST_HANDS + np.array([0.15 * math.sin(0.08 * k), 0.0, 0.0])
+        controller.step(hand_frame(k * DT, moving))
+    assert np.abs(controller.dq_step).max() > 0.005  # moving briskly
+
+    class Broken:
+        def solve(self, task_set, lo=None, hi=None):
+            from qp_bimanual.backends.qp import QPResult
+
+            return QPResult(np.full(default_robot.n_joints, np.nan), "ok")
+
+        def reset(self):
+            pass
+
+    controller.backend = Broken()
+    steps = [controller.dq_step.copy()]
+    for k in range(60, 120):
+        command = controller.step(hand_frame(k * DT, REST_HANDS))
+        assert np.all(np.isfinite(command.q)) and command.diagnostics.qp_status == "hold"
+        steps.append(controller.dq_step.copy())
+    change = np.abs(np.diff(np.array(steps), axis=0))
+    assert np.all(change <= default_robot.a_max * DT * DT + 1e-12)
+    assert change.max() > 0.5 * default_robot.a_max.min() * DT * DT  # it did brake
+    assert np.abs(steps[-1]).max() == 0.0
+    assert controller.stats.non_finite_outputs == 60
+
+
+def test_clearance_bound_is_certified_and_exact_below_the_threshold(default_robot) -> None:
+    """Over random steps the carried lower bound never exceeds the exact minimum
+    distance, and where the minimum is below the threshold it is reported exactly."""
+    monitor = ClearanceMonitor(default_robot, exact_below=0.05)
+    exact = ClearanceMonitor(default_robot, exact_below=math.inf)
+    rng = np.random.default_rng(3)
+    q = default_robot.q_ready.copy()
+    for _ in range(300):
+        q = np.clip(q + rng.normal(0.0, 0.02, len(q)), default_robot.q_lower, default_robot.q_upper)
+        reported = monitor.update(q)
+        truth = exact.clearance_at(q)
+        assert reported <= truth + 1e-9
+        if truth < 0.05:
+            assert reported == pytest.approx(truth, abs=1e-9)
+    assert 0 < monitor.exact_queries < 300 * monitor.n_pairs / 2  # the broad phase works
+
+
+def test_distance_jacobians_match_finite_differences(default_robot) -> None:
+    """∂d/∂q of every pair agrees with central differences (capsule pairs, whose
+    distance is analytic, to 1e-5; pairs with a box, whose GJK distance is exact to
+    ~1e-6 m, to 1e-2 with a wider step)."""
+    monitor = ClearanceMonitor(default_robot, exact_below=math.inf)
+    geometries = default_robot.wrapper.collision_model.geometryObjects
+    rng = np.random.default_rng(1)
+    pairs = np.arange(monitor.n_pairs)
+    for _ in range(5):
+        q = rng.uniform(0.8 * default_robot.q_lower, 0.8 * default_robot.q_upper)
+        distance = monitor.adopt(q) and monitor.lower_bound.copy()
+        J, _ = monitor.distance_jacobians(pairs)
+        for j in range(default_robot.n_joints):
+            fd = {}
+            for h in (1e-6, 2e-4):  # analytic capsule distances; GJK's, exact to ~1e-6 m
+                e = np.zeros(len(q))
+                e[j] = h
+                fd[h] = (monitor._measure(q + e, pairs) - monitor._measure(q - e, pairs)) / (2 * h)
+            for k, (a, b) in enumerate(monitor._pairs):
+                if distance[k] < 1e-3:
+                    continue  # in contact: not differentiable
+                capsules = all(type(geometries[g].geometry).__name__ == "Capsule" for g in (a, b))
+                if capsules:
+                    assert abs(fd[1e-6][k] - J[k, j]) < 1e-5, (k, j)
+                else:
+                    assert abs(fd[2e-4][k] - J[k, j]) < 1e-2, (k, j)
+        monitor.adopt(q)
+
+
+def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
+    """The controller's minimum clearance equals an independent exact measurement of the
+    commands it emitted, and stays above margin − tolerance on a close carry."""
+    controller = SharedController(default_robot, ControllerConfig())
+    exact = ClearanceMonitor(default_robot, math.inf)
+    lowest = math.inf
+    for k in range(300):
+        squeeze = REST_HANDS.copy()
+        gap = 0.13 * (1 - min(k / 150, 1.0))  # hands brought together, then held
+        squeeze[Side.LEFT, 1] = gap
+        squeeze[Side.RIGHT, 1] = -gap
+        command = controller.step(hand_frame(k * DT, squeeze))
+        lowest = min(lowest, exact.clearance_at(command.q))
+    margin = controller.self_collision.margin
+    assert lowest >= margin - CLEARANCE_TOLERANCE
+    assert controller.stats.min_clearance == pytest.approx(lowest, abs=1e-9)
+    assert controller.stats.clearance_violations == 0
+    assert lowest < margin + 0.01, lowest  # the carry did press the bodies together
+
+
+def test_a_frame_claiming_nan_is_valid_neither_raises_nor_freezes(default_robot) -> None:
+    """A HandFrame built with valid=True but NaN or 1e308 values is treated as invalid:
+    no exception, finite commands, the goal holds, and tracking resumes afterwards."""
+    from qp_bimanual.classifier import ActionClassifier
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
+
+    classifier = ActionClassifier.load(DEFAULT_MODEL)
+    controller = SharedController(default_robot, ControllerConfig(), classifier)
+    for k in range(50):
+        controller.step(hand_frame(k * DT, REST_HANDS))
+    goal = controller.retargeter.T_world_goal.copy()
+    for k, bad in enumerate((np.nan, 1e308, -1e16, np.inf) * 10):
+        position = REST_HANDS.copy()
+        position[k % 2] = bad
+        frame = HandFrame(
+            (50 + k) * DT, position, np.tile([0.0, 0.0, 0.0, 1.0], (2, 1)), np.ones(2, bool)
+        )
+        command = controller.step(frame)
+        assert np.all(np.isfinite(command.q))
+        assert command.diagnostics.invalid_hands[k % 2]
+    np.testing.assert_allclose(controller.retargeter.T_world_goal, goal, atol=1e-12)
+    assert np.all(np.isfinite(classifier._h)) and np.all(np.isfinite(classifier._c))
+    moved = REST_HANDS + np.array([0.02, 0.0, 0.0])
+    for k in range(90, 150):
+        command = controller.step(hand_frame(k * DT, moved))
+    assert command.diagnostics.position_error_m.max() < 1e-3
+
+
+def test_a_hand_back_after_a_long_dropout_does_not_move_the_goal() -> None:
+    """After a 1.5 s dropout a hand that comes back 35 cm away re-latches (a clutch in):
+    the goal starts where the end effector is, and the jump guard's speed test never
+    spans the dropout."""
+    retargeter = MimicryRetargeter(np.eye(3), 1.0, RetargetConfig())
+    T_ee = np.tile(np.eye(4), (2, 1, 1))
+    retargeter.reset_goals(T_ee)
+    retargeter.engage(SIDES)
+    quaternion = np.tile([0.0, 0.0, 0.0, 1.0], (2, 1))
+    hands = np.array([[0.3, 0.2, 0.0], [0.3, -0.2, 0.0]])
+    for k in range(10):
+        retargeter.update(HandFrame.from_poses(k * DT, hands, quaternion), T_ee)
+    before = retargeter.T_world_goal.copy()
+    back = hands + np.array([0.35, 0.0, 0.0])
+    out = retargeter.update(HandFrame.from_poses(0.09 + 1.5, back, quaternion), T_ee)
+    assert out.relatched.all() and not out.rejected_jump.any()
+    np.testing.assert_allclose(out.T_world_goal, before, atol=1e-12)
+    # a 35 cm jump 0.05 s after a valid sample is still a jump
+    retargeter.update(HandFrame.from_poses(1.60, back, quaternion), T_ee)
+    out = retargeter.update(HandFrame.from_poses(1.65, hands, quaternion), T_ee)
+    assert out.rejected_jump.all()
+
+
+def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
+    """The witness points' relative motion over a small joint step (what the rows'
+    buffer covers) agrees with the motion of those material points."""
+    monitor = ClearanceMonitor(default_robot, exact_below=math.inf)
+    q = default_robot.q_ready.copy()
+    monitor.adopt(q)
+    pairs = np.arange(monitor.n_pairs)
+    data = monitor._data
+    local = []  # each witness point in its body's joint frame
+    for k in pairs:
+        joint_a, joint_b = monitor._pair_joints[k]
+        result = monitor._witness[k]
+        local.append(
+            (
+                joint_a,
+                joint_b,
+                data.oMi[joint_a].actInv(result.getNearestPoint1()),
+                data.oMi[joint_b].actInv(result.getNearestPoint2()),
+            )
+        )
+    step = np.random.default_rng(2).normal(0.0, 1e-6, default_robot.n_joints)
+    _, sliding = monitor.distance_jacobians(pairs, step)
+
+    def relative(q: np.ndarray) -> np.ndarray:
+        monitor._measure(q, pairs[:1])  # forward kinematics at q
+        return np.array([data.oMi[b].act(pb) - data.oMi[a].act(pa) for a, b, pa, pb in local])
+
+    moved = np.linalg.norm(relative(q + step) - relative(q), axis=1)
+    np.testing.assert_allclose(sliding, moved, rtol=1e-3, atol=1e-12)
+
+
+def test_adversarial_stream_never_breaks_a_limit(default_robot) -> None:
+    """3,000 ticks of the fuzz benchmark's adversarial stream (teleports, NaN and huge
+    bursts, frames claiming NaN is valid, frozen and noisy trackers, unreachable reaches,
+    clutching, action storms) through shared control: no exception, finite commands,
+    position, velocity and acceleration limits on every tick, clearance within the
+    tolerance."""
+    from qp_bimanual.classifier import ActionClassifier
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
+    from qp_bimanual.input.adversarial import AdversarialStream
+
+    controller = SharedController(
+        default_robot, ControllerConfig(), ActionClassifier.load(DEFAULT_MODEL)
+    )
+    exact = ClearanceMonitor(default_robot, math.inf)
+    floor = controller.self_collision.margin - CLEARANCE_TOLERANCE
+    q_prev, step_prev = controller.q.copy(), np.zeros(default_robot.n_joints)
+    kinds = set()
+    for tick in AdversarialStream(seed=7).ticks(3000):
+        kinds.add(tick.burst)
+        if tick.clutch is not None:
+            kind, sides = tick.clutch
+            (controller.engage if kind == "engage" else controller.disengage)(sides)
+        command = controller.step(tick.frame, tick.t, tick.action)
+        q, step = command.q, command.q - q_prev
+        assert np.all(np.isfinite(q))
+        assert np.all(q >= default_robot.q_lower - 1e-9) and np.all(
+            q <= default_robot.q_upper + 1e-9
+        )
+        assert np.all(np.abs(step) <= default_robot.v_max * DT + 1e-9)
+        assert np.all(np.abs(step - step_prev) <= default_robot.a_max * DT * DT + 1e-9)
+        assert exact.clearance_at(q) >= floor
+        q_prev, step_prev = q, step
+    assert len(kinds) >= 8  # most burst kinds were exercised
+
+
+finite_or_not = st.floats(allow_nan=True, allow_infinity=True, width=64)
+
+
+@settings(
+    max_examples=150,
+    deadline=None,
+    derandomize=True,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
+)
+@given(
+    position=st.lists(finite_or_not, min_size=6, max_size=6),
+    quaternion=st.lists(finite_or_not, min_size=8, max_size=8),
+    valid=st.lists(st.booleans(), min_size=2, max_size=2),
+    dt=st.one_of(st.floats(min_value=-1.0, max_value=1e3), st.just(float("nan"))),
+)
+def test_any_frame_gives_a_safe_command(shared_controller, position, quaternion, valid, dt):
+    """Whatever a frame holds (any floats, any validity claim, any time step), step()
+    returns a finite command within the limits and does not raise."""
+    controller = shared_controller
+    q_prev, step_prev = controller.q.copy(), controller.dq_step.copy()
+    t = controller.tick * DT + (dt if math.isfinite(dt) else 0.0)
+    frame = HandFrame(
+        t if math.isfinite(dt) else float("nan"),
+        np.array(position).reshape(2, 3),
+        np.array(quaternion).reshape(2, 4),
+        np.array(valid),
+    )
+    command = controller.step(frame)
+    robot = controller.robot
+    assert np.all(np.isfinite(command.q))
+    assert np.all(command.q >= robot.q_lower - 1e-9) and np.all(command.q <= robot.q_upper + 1e-9)
+    assert np.all(np.abs(command.q - q_prev) <= robot.v_max * DT + 1e-9)
+    assert np.all(np.abs(command.q - q_prev - step_prev) <= robot.a_max * DT * DT + 1e-9)
+
+
+@pytest.fixture(scope="module")
+def shared_controller():
+    """Shared control on a robot model of its own (its examples run in sequence)."""
+    from qp_bimanual.classifier import ActionClassifier
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
+    from qp_bimanual.robot import load_robot
+
+    controller = SharedController(
+        load_robot("qpb-torso"), ControllerConfig(), ActionClassifier.load(DEFAULT_MODEL)
+    )
+    for k in range(20):
+        controller.step(hand_frame(k * DT, REST_HANDS))
+    return controller
