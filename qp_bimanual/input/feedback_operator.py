@@ -165,7 +165,7 @@ from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
     MANIFEST_NAME,
     sample_times,
-    write_operator_dataset,
+    write_family_dataset,
 )
 from qp_bimanual.input.trajectory_file import HandTrajectory
 
@@ -1248,15 +1248,8 @@ def generate_dataset_c(
     seed from the second child. Returns the CSV paths in operator order.
     """
     config = config if config is not None else FeedbackConfig()
-
-    def draw(rng, motion_seed, duration, rate, jitter, drop):
-        style = draw_style(config, rng)
-        trajectory = FeedbackOperator(style, motion_seed, config).generate(
-            duration, rate, jitter, drop
-        )
-        return style.as_record(), trajectory
-
-    header = {"family": FAMILY, "generator": GENERATOR, "config": config.as_record()}
-    return write_operator_dataset(
-        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability, draw, header
-    )
+    return write_family_dataset(
+        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability,
+        family=FAMILY, generator=GENERATOR, config=config, draw_style=draw_style,
+        make_operator=FeedbackOperator,
+    )  # fmt: skip

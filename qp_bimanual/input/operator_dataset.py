@@ -14,6 +14,7 @@ import math
 import os
 from collections.abc import Callable, Iterable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -165,3 +166,36 @@ def write_operator_dataset(
     }
     (out / MANIFEST_NAME).write_text(json_text(manifest) + "\n", encoding="utf-8")
     return paths
+
+
+def write_family_dataset(
+    out_dir: str | os.PathLike[str],
+    operators: int,
+    minutes: float,
+    seed: int,
+    rate_hz: float,
+    jitter: float,
+    drop_probability: float,
+    *,
+    family: str,
+    generator: str,
+    config: Any,
+    draw_style: Callable[[Any, np.random.Generator], Any],
+    make_operator: Callable[[Any, int, Any], Any],
+) -> list[Path]:
+    """:func:`write_operator_dataset` for a family whose styles come from
+    ``draw_style(config, rng)`` (with ``as_record()``) and whose operators from
+    ``make_operator(style, motion_seed, config)`` (with ``generate(duration, rate, jitter,
+    drop)``); the manifest header names ``family``, ``generator`` and the config."""
+
+    def draw(rng, motion_seed, duration, rate, jitter, drop):
+        style = draw_style(config, rng)
+        trajectory = make_operator(style, motion_seed, config).generate(
+            duration, rate, jitter, drop
+        )
+        return style.as_record(), trajectory
+
+    header = {"family": family, "generator": generator, "config": config.as_record()}
+    return write_operator_dataset(
+        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability, draw, header
+    )

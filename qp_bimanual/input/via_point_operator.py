@@ -125,7 +125,7 @@ from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
     MANIFEST_NAME,
     class_counts,
     sample_times,
-    write_operator_dataset,
+    write_family_dataset,
 )
 from qp_bimanual.input.trajectory_file import HandTrajectory
 
@@ -1531,15 +1531,8 @@ def generate_dataset_b(
     totals. Returns the CSV paths in operator order.
     """
     config = config if config is not None else ViaPointConfig()
-
-    def draw(rng, motion_seed, duration, rate, jitter, drop):
-        style = draw_style(config, rng)
-        trajectory = ViaPointOperator(style, motion_seed, config).generate(
-            duration, rate, jitter, drop
-        )
-        return style.as_record(), trajectory
-
-    header = {"family": FAMILY, "generator": GENERATOR, "config": config.as_record()}
-    return write_operator_dataset(
-        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability, draw, header
-    )
+    return write_family_dataset(
+        out_dir, operators, minutes, seed, rate_hz, jitter, drop_probability,
+        family=FAMILY, generator=GENERATOR, config=config, draw_style=draw_style,
+        make_operator=ViaPointOperator,
+    )  # fmt: skip
