@@ -50,7 +50,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
 
     robot = load_robot("qpb-torso")
     controller = SharedController(robot, ControllerConfig(), ActionClassifier.load(DEFAULT_MODEL))
-    checker = ClearanceMonitor(load_robot("qpb-torso"), exact_below=math.inf)
+    checker = ClearanceMonitor(load_robot("qpb-torso"))
     margin = controller.self_collision.margin
     dt = controller.config.dt
     a_step, v_step = robot.a_max * dt * dt, robot.v_max * dt

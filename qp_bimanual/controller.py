@@ -18,7 +18,7 @@ any violation (expected: zero), refuses non-finite output (hold) and enforces th
 anyway, so a solver bug can never reach the robot. A hold or a failed solve therefore
 decelerates within a_max instead of stopping dead. With self-collision avoidance on, the
 stage also measures the clearance of the command it emits
-(:class:`~qp_bimanual.safety.ClearanceMonitor`: exact below the trigger distance); below
+(:class:`~qp_bimanual.safety.ClearanceMonitor`: exact, over every checked pair); below
 margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` it falls back to the
 strongest braking step the box allows when that is clearer, and counts the tick if the
 emitted command is still below.
@@ -140,7 +140,7 @@ class LoopStats:
     non_finite_outputs: int = 0  # ticks whose solver output was not finite (held)
     clearance_fallbacks: int = 0  # ticks a braking step replaced a command below margin
     clearance_violations: int = 0  # ticks emitted below margin − CLEARANCE_TOLERANCE
-    min_clearance: float = math.inf  # [m] smallest clearance emitted (exact below trigger)
+    min_clearance: float = math.inf  # [m] smallest clearance emitted (exact)
     rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
     relatches: int = 0  # arms re-latched after an invalid stretch (tracking lost)
     arbitration_solves: int = 0  # self-handover NLP solves
@@ -206,11 +206,7 @@ class SharedController:
         self._step_bounds = StepBounds(
             robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, config.dt
         )
-        self.clearance = (
-            ClearanceMonitor(robot, exact_below=self.self_collision.trigger)
-            if self.self_collision is not None
-            else None
-        )
+        self.clearance = ClearanceMonitor(robot) if self.self_collision is not None else None
         self.backend = (
             PlacoQPBackend(robot, config.dt, self.clearance, config.tracking_deceleration)
             if config.backend == "qp"
@@ -341,7 +337,7 @@ class SharedController:
                 if self.clearance.clearance_at(q_brake) > clearance:
                     q_cmd = q_brake
                     robot.set_q(q_cmd)
-                    clearance = self.clearance.adopt(q_cmd)
+                    clearance = self.clearance.update(q_cmd)
                     stats.clearance_fallbacks += 1
                 stats.clearance_violations += clearance < floor
             stats.min_clearance = min(stats.min_clearance, clearance)

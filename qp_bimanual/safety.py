@@ -1,23 +1,26 @@
-"""Exact self-collision clearance at a handful of distance queries per tick: the safety
-stage's check of every emitted command, and the distances, witness points and distance
-Jacobians of the QP's braking-curve collision rows (``backends/qp.py``).
+"""Exact self-collision clearance every tick: the safety stage's check of every emitted
+command, and the distances, witness points and distance Jacobians of the QP's
+braking-curve collision rows (``backends/qp.py``).
 
 The QP keeps the checked pairs apart only to first order (its rows are linear in Δq),
 and its soft fallback and the hard fixed-offset projection may not keep them at all, so
-the controller checks the configuration it is about to emit. Computing all pair
-distances costs ~1.4–2.8 µs a pair (27 pairs on the default robot), so the check has a
-certified broad phase:
+the controller checks the configuration it is about to emit. One pinocchio call
+(``computeDistances``: forward kinematics, geometry placements and every pair's exact
+coal distance, in C++) costs ~20 µs for the default robot's 27 pairs and names the
+closest pair, so the reported minimum is always exact.
 
-    d_ab(q + Δq) ≥ d_ab(q) − Σ_j c_ab,j |Δq_j|
+The distances are read back from coal's results (~0.4 µs a pair) into
+:attr:`ClearanceMonitor.distances`; the collision rows take witness points and distance
+Jacobians for the few pairs they need. Per pair and controlled joint the monitor also
+holds a Lipschitz bound c_ab,j ≥ |∂d_ab/∂q_j|, so that the rows can tell which pairs
+could come close this tick:
+
+    |d_ab(q + Δq) − d_ab(q)| ≤ Σ_j c_ab,j |Δq_j|
 
 where j runs over the joints that move one body of the pair and not the other (joints
 upstream of both move the pair rigidly), and c_ab,j bounds the distance from joint j's
 axis to any point of the moved body: the summed lengths of the joint placements from j
 down to the body's joint, plus the body geometry's bounding radius around that joint.
-A pair's lower bound is carried from tick to tick; only pairs whose bound drops below
-``exact_below`` (the self-collision trigger) are measured exactly (pinocchio / coal),
-which resets their bound. The reported clearance is therefore exact whenever it is below
-``exact_below``, and a certified lower bound otherwise.
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ import math
 import numpy as np
 
 from qp_bimanual.deps import require
+from qp_bimanual.jit import kernel
 from qp_bimanual.robot.loader import LoadedRobot
 
 # The QP meets its linearised rows with a buffer for the linearisation error; below
@@ -35,36 +39,44 @@ CLEARANCE_TOLERANCE = 1e-3  # [m]
 
 
 class ClearanceMonitor:
-    """Exact minimum distance of the robot's checked self-collision pairs.
+    """Exact minimum distance of the robot's checked self-collision pairs, and the
+    per-pair distances and Jacobians the collision rows need.
 
     Args:
         robot: the loaded robot (its placo model and collision model with the record's
             pairs installed).
-        exact_below: pairs whose certified lower bound falls below this distance [m]
-            are measured exactly.
     """
 
-    def __init__(self, robot: LoadedRobot, exact_below: float) -> None:
+    def __init__(self, robot: LoadedRobot) -> None:
         self.pin = pin = require("pinocchio", "the self-collision clearance check")
         self.robot = robot
-        self.exact_below = float(exact_below)
         model = robot.wrapper.model
         self._model = model
         self._collision = collision = robot.wrapper.collision_model
         self._data = pin.Data(model)
         self._geometry_data = pin.GeometryData(collision)
+        # each pair's coal DistanceResult, refilled in place by every computeDistances
+        # (a held element reads in ~0.2 µs; indexing the vector again costs ~0.6 µs)
+        self._results = list(self._geometry_data.distanceResults)
         self._pairs = [(p.first, p.second) for p in collision.collisionPairs]
         geometries = collision.geometryObjects
         self._pair_joints = [
             (int(geometries[a].parentJoint), int(geometries[b].parentJoint)) for a, b in self._pairs
         ]
         self._v_cols, self._q_cols = robot.v_cols, robot.q_cols
+        # S_i: which controlled joints move body i (its joint's support), per pair side
+        support = np.zeros((model.njoints, model.nv))
+        for joint in range(1, model.njoints):
+            for ancestor in model.supports[joint]:
+                if ancestor > 0:
+                    start, width = model.joints[ancestor].idx_v, model.joints[ancestor].nv
+                    support[joint, start : start + width] = 1.0
+        support = support[:, self._v_cols]
+        self._support_a = np.ascontiguousarray(support[[a for a, _ in self._pair_joints]])
+        self._support_b = np.ascontiguousarray(support[[b for _, b in self._pair_joints]])
         # the floating base stays where the loader put it (placo masks it)
         self._q_full_template = np.array(robot.wrapper.state.q, dtype=float)
-        self.coefficients = self._lipschitz(robot)  # (P, n) [m/rad]
-        self.lower_bound = np.full(len(self._pairs), -math.inf)  # [m] unknown at start
-        self.exact_queries = 0
-        self._q_full = self._q_full_template.copy()
+        self.coefficients = self._lipschitz(robot)  # (P, n) [m/rad] c_ab,j
         self.reset()
 
     @property
@@ -109,148 +121,144 @@ class ClearanceMonitor:
         return C
 
     def reset(self) -> None:
-        """Forget every bound (the next update measures all pairs)."""
-        self.lower_bound[:] = -math.inf
+        """Forget the last configuration (the next update measures again)."""
+        self.distances = np.full(len(self._pairs), math.inf)  # [m] exact, at self._q
+        self.minimum = math.inf  # [m] exact, at self._q
         self._q: np.ndarray | None = None
         self._q_key = b""
-        self._exact = np.zeros(len(self._pairs), dtype=bool)  # bound exact at self._q
-        self._witness: dict[int, object] = {}  # pair → its last coal DistanceResult
+        self._results_key = b""  # the q the geometry data's distance results are at
+        self._q_full = self._q_full_template.copy()
         self._jacobians_at: np.ndarray | None = None
-        self._fk_key = b""  # the q the monitor's kinematics data is at
 
-    def _kinematics_at(self, q: np.ndarray) -> None:
-        """Forward kinematics and geometry placements of the monitor's own data at ``q``
-        (skipped when they are there already)."""
-        key = q.tobytes()
-        if key == self._fk_key:
-            return
-        pin = self.pin
+    def _compute_all(self, q: np.ndarray) -> int:
+        """Every pair's exact distance at controlled joints ``q`` into the monitor's
+        geometry data (one C++ call); returns the index of the closest pair."""
         q_full = self._q_full_template.copy()
         q_full[self._q_cols] = q
-        pin.forwardKinematics(self._model, self._data, q_full)
-        pin.updateGeometryPlacements(self._model, self._data, self._collision, self._geometry_data)
-        self._q_full, self._fk_key = q_full, key
+        closest = self.pin.computeDistances(
+            self._model, self._data, self._collision, self._geometry_data, q_full
+        )
+        self._q_full, self._results_key = q_full, q.tobytes()
         self._jacobians_at = None
+        return int(closest)
 
-    def _measure(self, q: np.ndarray, pairs: np.ndarray) -> np.ndarray:
-        """Exact distances [m] of ``pairs`` (indices) at controlled joints ``q``; keeps
-        each pair's witness points and normal for :meth:`distance_jacobians`."""
-        pin = self.pin
-        self.exact_queries += len(pairs)
-        self._kinematics_at(q)
-        out = np.empty(len(pairs))
-        compute, collision, data = pin.computeDistance, self._collision, self._geometry_data
-        for i, k in enumerate(pairs.tolist()):
-            result = compute(collision, data, k)
-            out[i] = result.min_distance
-            self._witness[k] = result  # witness points read only if a row needs them
-        return out
+    def _results_at_q(self) -> list:
+        """The distance results at the last update's q (recomputed if another query
+        overwrote them)."""
+        if self._results_key != self._q_key:
+            self._compute_all(self._q)
+        return self._results
 
     def update(self, q: np.ndarray) -> float:
-        """Move the bounds to ``q`` (from the configuration of the last update, over the
-        step between them) and return the minimum clearance [m] at ``q``: exact when below
-        ``exact_below``, a certified lower bound otherwise (``inf`` with no pairs). Calling
-        it again at the same ``q`` costs nothing."""
+        """Measure every pair at ``q`` (into :attr:`distances`) and return the exact
+        minimum clearance [m] (``inf`` with no pairs). Calling it again at the same
+        ``q`` costs nothing."""
         if not self._pairs:
             return math.inf
-        bound = self.lower_bound
         key = q.tobytes()  # the same q again (backend after controller): ~0.3 µs to tell
-        if self._q is None:
-            bound[:] = self._measure(q, np.arange(len(self._pairs)))
-            self._exact[:] = True
-        elif key != self._q_key:
-            bound -= self.coefficients @ np.abs(q - self._q)
-            stale = np.flatnonzero(bound < self.exact_below)
-            self._exact[:] = False
-            if len(stale):
-                bound[stale] = self._measure(q, stale)
-                self._exact[stale] = True
+        if key == self._q_key:
+            return self.minimum
+        closest = self._compute_all(q)
         self._q, self._q_key = q.copy(), key
-        return float(bound.min())
+        self.distances = np.array([r.min_distance for r in self._results])
+        self.minimum = float(self.distances[closest])
+        return self.minimum
 
     def clearance_at(self, q: np.ndarray) -> float:
-        """Exact minimum clearance [m] over all pairs at ``q`` (bounds untouched)."""
+        """Exact minimum clearance [m] over all pairs at ``q`` (the last update's
+        :attr:`distances` untouched)."""
         if not self._pairs:
             return math.inf
-        saved = dict(self._witness)
-        out = float(self._measure(q, np.arange(len(self._pairs))).min())
-        self._witness = saved  # the witnesses stay those of the last update's q
-        return out
+        closest = self._compute_all(q)
+        return float(self._results[closest].min_distance)
 
-    def adopt(self, q: np.ndarray) -> float:
-        """Measure every pair at ``q`` and make those the bounds (after a fallback
-        replaced the checked command); returns the minimum clearance [m]."""
-        self._q = None
-        return self.update(q)
-
-    def make_exact(self, pairs: np.ndarray) -> np.ndarray:
-        """Measure those of ``pairs`` whose bound at the last update's configuration is
-        not exact yet; returns their exact distances [m]."""
-        stale = pairs[~self._exact[pairs]]
-        if len(stale):
-            self.lower_bound[stale] = self._measure(self._q, stale)
-            self._exact[stale] = True
-        return self.lower_bound[pairs]
+    def distances_at(self, q: np.ndarray) -> np.ndarray:
+        """Every pair's exact distance [m] at ``q`` (the last update's untouched)."""
+        self._compute_all(q)
+        return np.array([r.min_distance for r in self._results])
 
     def distance_jacobians(
         self, pairs: np.ndarray, step: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
         """∂d/∂q (len(pairs), n) over the controlled joints at the last update's
-        configuration, for pairs measured there, and (with a joint ``step`` [rad]) how
-        far each pair's witness points move relative to each other over that step [m],
-        to first order.
-
-        With witness points p₁, p₂ and unit normal n from p₁ to p₂, ḋ = nᵀ(J_p₂ − J_p₁) q̇,
-        where a point p of the body of joint i moves with J_p = J_v,i − [p − o_i]× J_ω,i
-        (world-aligned): each pair's row is Σ_sides ±[n; (p − o) × n]ᵀ J_i. Built on
-        plain floats and one matrix product: NumPy costs a µs or more per call on
-        3-vectors, and this runs every tick a pair is near.
-        """
-        pin = self.pin
-        self._kinematics_at(self._q)
+        configuration, and (with a joint ``step`` [rad]) how far each pair's witness
+        points move relative to each other over that step [m], to first order (see
+        :func:`distance_rows`)."""
+        results = self._results_at_q()
         if self._jacobians_at is None:
-            pin.computeJointJacobians(self._model, self._data, self._q_full)
+            self.pin.computeJointJacobians(self._model, self._data, self._q_full)
             self._jacobians_at = self._q_full
-        frame = pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-        model, data, cols = self._model, self._data, self._v_cols
-        pair_list = pairs.tolist()
-        joints = sorted({j for p in pair_list for j in self._pair_joints[p]})
-        column = {joint: 6 * i for i, joint in enumerate(joints)}
-        blocks, origins, twists = [], {}, {}
-        for joint in joints:
-            J = pin.getJointJacobian(model, data, joint, frame)[:, cols]
-            blocks.append(J)
-            origins[joint] = data.oMi[joint].translation.tolist()
-            if step is not None:
-                twists[joint] = (J @ step).tolist()
-        rows = []
-        sliding = [] if step is not None else None
-        for p in pair_list:
-            joint_a, joint_b = self._pair_joints[p]
-            result = self._witness[p]
-            n = result.normal.tolist()  # unit, from the point on a to the point on b
-            row = [0.0] * (6 * len(joints))
-            motion = [0.0, 0.0, 0.0]
-            for joint, point, sign in (
-                (joint_b, result.getNearestPoint2().tolist(), 1.0),
-                (joint_a, result.getNearestPoint1().tolist(), -1.0),
-            ):
-                o = origins[joint]
-                r0, r1, r2 = point[0] - o[0], point[1] - o[1], point[2] - o[2]
-                c = column[joint]
-                row[c] += sign * n[0]
-                row[c + 1] += sign * n[1]
-                row[c + 2] += sign * n[2]
-                row[c + 3] += sign * (r1 * n[2] - r2 * n[1])
-                row[c + 4] += sign * (r2 * n[0] - r0 * n[2])
-                row[c + 5] += sign * (r0 * n[1] - r1 * n[0])
-                if step is not None:  # v_p = v_o + ω × r
-                    v0, v1, v2, w0, w1, w2 = twists[joint]
-                    motion[0] += sign * (v0 + w1 * r2 - w2 * r1)
-                    motion[1] += sign * (v1 + w2 * r0 - w0 * r2)
-                    motion[2] += sign * (v2 + w0 * r1 - w1 * r0)
-            rows.append(row)
-            if sliding is not None:
-                sliding.append(math.sqrt(motion[0] ** 2 + motion[1] ** 2 + motion[2] ** 2))
-        grad = np.array(rows) @ np.vstack(blocks)
-        return grad, None if sliding is None else np.array(sliding)
+        witness = np.array(
+            [
+                (r.normal, r.getNearestPoint1(), r.getNearestPoint2())
+                for r in map(results.__getitem__, pairs.tolist())
+            ]
+        ).reshape(len(pairs), 3, 3)  # normal, point on a, point on b
+        grad, sliding = distance_rows(
+            self._data.J[:, self._v_cols],
+            witness,
+            np.asarray(pairs, dtype=np.int64),
+            self._support_a,
+            self._support_b,
+            _NO_STEP if step is None else np.asarray(step, dtype=float),
+        )
+        return grad, None if step is None else sliding
+
+
+_NO_STEP = np.zeros(0)
+
+
+@kernel
+def distance_rows(
+    J: np.ndarray,
+    witness: np.ndarray,
+    pairs: np.ndarray,
+    support_a: np.ndarray,
+    support_b: np.ndarray,
+    step: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance Jacobians (k, n) of ``pairs`` and their witness points' relative motion
+    (k,) [m] over ``step`` (n,) [rad] (zeros when ``step`` is empty).
+
+    With witness points p₁ on body a, p₂ on body b and unit normal n from p₁ to p₂
+    (``witness`` (k, 3, 3): n, p₁, p₂), ḋ = nᵀ(v_p₂ − v_p₁). In pinocchio's world-frame
+    joint Jacobians ``J`` (6, n) (a body's spatial velocity [v; ω] taken at the world
+    origin), a point p of body i moves with v_p = v_i + ω_i × p, so
+    nᵀ v_p = [n; p × n]ᵀ J S_i q̇, S_i (``support_a``/``support_b`` (P, n), 0/1) the
+    joints that move body i.
+    """
+    k, n = len(pairs), J.shape[1]
+    grad = np.zeros((k, n))
+    sliding = np.zeros(k)
+    with_step = len(step) == n
+    for i in range(k):
+        nx, ny, nz = witness[i, 0, 0], witness[i, 0, 1], witness[i, 0, 2]
+        rx = ry = rz = 0.0  # v_p₂ − v_p₁
+        for side in range(2):
+            if side == 0:
+                sign, S = -1.0, support_a[pairs[i]]
+            else:
+                sign, S = 1.0, support_b[pairs[i]]
+            px, py, pz = witness[i, 1 + side, 0], witness[i, 1 + side, 1], witness[i, 1 + side, 2]
+            mx, my, mz = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx  # p × n
+            vx = vy = vz = wx = wy = wz = 0.0  # the body's [v; ω] over the step
+            for j in range(n):
+                if S[j] == 0.0:
+                    continue
+                grad[i, j] += sign * (
+                    nx * J[0, j] + ny * J[1, j] + nz * J[2, j]
+                    + mx * J[3, j] + my * J[4, j] + mz * J[5, j]
+                )  # fmt: skip
+                if with_step:
+                    s = step[j]
+                    vx += J[0, j] * s
+                    vy += J[1, j] * s
+                    vz += J[2, j] * s
+                    wx += J[3, j] * s
+                    wy += J[4, j] * s
+                    wz += J[5, j] * s
+            rx += sign * (vx + wy * pz - wz * py)
+            ry += sign * (vy + wz * px - wx * pz)
+            rz += sign * (vz + wx * py - wy * px)
+        sliding[i] = math.sqrt(rx * rx + ry * ry + rz * rz)
+    return grad, sliding

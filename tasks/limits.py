@@ -8,7 +8,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.geometry import axis_angle_to_matrix, rotation_log
+from qp_bimanual.jit import kernel
 from qp_bimanual.tasks.base import Constraint
 
 
@@ -93,27 +93,79 @@ def braking_target(
     """
     if T_world_goal_prev is None:
         T_world_goal_prev = T_world_goal  # no goal motion known: all of it is error
-    # The rest of the error is the error to the previous goal: r_p = p_prev − p_ee and
-    # R_r = R_goal Y R_goalᵀ with Y = R_eeᵀ R_prev (same angle as Y). Plain floats: this
-    # runs for every pose task every tick, and NumPy on 3-vectors costs µs per call.
-    E, P = T_world_ee.tolist(), T_world_goal_prev.tolist()
-    r = [P[0][3] - E[0][3], P[1][3] - E[1][3], P[2][3] - E[2][3]]
-    distance = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-    trace = sum(E[i][j] * P[i][j] for i in range(3) for j in range(3))
-    angle = math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0))))
+    return _braking_target(
+        np.asarray(T_world_ee, dtype=float),
+        np.asarray(T_world_goal, dtype=float),
+        np.asarray(T_world_goal_prev, dtype=float),
+        float(linear_step),
+        float(angular_step),
+    )
+
+
+@kernel
+def _braking_target(
+    E: np.ndarray, G: np.ndarray, P: np.ndarray, linear_step: float, angular_step: float
+) -> np.ndarray:
+    """:func:`braking_target` (end effector E, goal G, previous goal P), compiled."""
+    out = G.copy()
+    # The rest of the error is the error to the previous goal: r_p = p_prev − p_ee, and
+    # R_r = R_goal Y R_goalᵀ with Y = R_eeᵀ R_prev (same angle as Y).
+    r0, r1, r2 = P[0, 3] - E[0, 3], P[1, 3] - E[1, 3], P[2, 3] - E[2, 3]
+    distance = math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+    trace = 0.0
+    for i in range(3):
+        for j in range(3):
+            trace += E[i, j] * P[i, j]
+    cos_angle = max(-1.0, min(1.0, 0.5 * (trace - 1.0)))
+    angle = math.acos(cos_angle)
     # δ(d) = d at d = a/2: below it the curve joins the deadbeat step (the goal itself)
-    if distance <= 0.5 * linear_step and angle <= 0.5 * angular_step:
-        return T_world_goal
-    out = np.array(T_world_goal, dtype=float)
     if distance > 0.5 * linear_step:
         share = (math.sqrt(2.0 * linear_step * distance) - 0.5 * linear_step) / distance
-        for i in range(3):
-            out[i, 3] = E[i][3] + (out[i, 3] - P[i][3]) + share * r[i]
+        out[0, 3] = E[0, 3] + (G[0, 3] - P[0, 3]) + share * r0
+        out[1, 3] = E[1, 3] + (G[1, 3] - P[1, 3]) + share * r1
+        out[2, 3] = E[2, 3] + (G[2, 3] - P[2, 3]) + share * r2
     if angle > 0.5 * angular_step:
         share = (math.sqrt(2.0 * angular_step * angle) - 0.5 * angular_step) / angle
-        R_ee, R_prev = T_world_ee[:3, :3], T_world_goal_prev[:3, :3]
-        partial = axis_angle_to_matrix(rotation_log(R_ee.T @ R_prev) / angle, share * angle)
-        out[:3, :3] = T_world_goal[:3, :3] @ partial @ R_prev.T @ R_ee
+        Y = np.zeros((3, 3))  # R_eeᵀ R_prev (loops: numba's @ wants contiguous blocks)
+        for i in range(3):
+            for j in range(3):
+                for m in range(3):
+                    Y[i, j] += E[m, i] * P[m, j]
+        # unit axis u of Y (from its antisymmetric part; near π from its symmetric part)
+        if angle < math.pi - 1e-6:
+            s = 2.0 * math.sin(angle)
+            ux, uy, uz = (Y[2, 1] - Y[1, 2]) / s, (Y[0, 2] - Y[2, 0]) / s, (Y[1, 0] - Y[0, 1]) / s
+        else:
+            i = 0
+            if Y[1, 1] > Y[i, i]:
+                i = 1
+            if Y[2, 2] > Y[i, i]:
+                i = 2
+            u = np.zeros(3)
+            u[i] = math.sqrt(max((Y[i, i] - cos_angle) / (1.0 - cos_angle), 0.0))
+            for j in range(3):
+                if j != i:
+                    u[j] = (Y[i, j] + Y[j, i]) / (2.0 * u[i] * (1.0 - cos_angle))
+            ux, uy, uz = u[0], u[1], u[2]
+        # Rodrigues: the partial rotation exp(s log Y) = rotation of s·angle about u
+        c, sn = math.cos(share * angle), math.sin(share * angle)
+        t = 1.0 - c
+        partial = np.array(
+            [
+                [c + ux * ux * t, ux * uy * t - uz * sn, ux * uz * t + uy * sn],
+                [uy * ux * t + uz * sn, c + uy * uy * t, uy * uz * t - ux * sn],
+                [uz * ux * t - uy * sn, uz * uy * t + ux * sn, c + uz * uz * t],
+            ]
+        )
+        # R⁺ = R_goal · partial · R_prevᵀ · R_ee = R_goal · partial · Yᵀ
+        M = np.zeros((3, 3))
+        for i in range(3):
+            for j in range(3):
+                for m in range(3):
+                    M[i, j] += partial[i, m] * Y[j, m]
+        for i in range(3):
+            for j in range(3):
+                out[i, j] = G[i, 0] * M[0, j] + G[i, 1] * M[1, j] + G[i, 2] * M[2, j]
     return out
 
 
@@ -146,13 +198,6 @@ class StepBounds:
         self.q_min, self.q_max = np.asarray(q_min, float), np.asarray(q_max, float)
         self.v_step = np.asarray(v_max, float) * dt  # [rad] per tick
         self.a_step = np.asarray(a_max, float) * (dt * dt)  # [rad] per tick, per tick
-        # Rows [towards q_min; towards q_max] so that both sides take one vector op each.
-        self._sign = np.array([[1.0], [-1.0]])
-        self._limits = np.stack([-self.q_min, self.q_max])
-        self._a = np.stack([self.a_step, self.a_step])
-        self._v = np.stack([self.v_step, self.v_step])
-        # Beyond this distance from a limit the braking bound is looser than v_max·dt.
-        self._braking_free = np.stack([self.stopping_distance(self.v_step)] * 2)
 
     def stopping_distance(self, step: np.ndarray) -> np.ndarray:
         """Distance [rad] covered while braking from ``step`` [rad/tick] (inverse of δ)."""
@@ -160,23 +205,39 @@ class StepBounds:
 
     def __call__(self, q: np.ndarray, dq_step_prev: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lo, hi) for the step from ``q`` after the step ``dq_step_prev``."""
-        room = self._limits + self._sign * q  # [q − q_min; q_max − q]
-        # the largest step allowed towards each limit (negated for the lower side)
-        reach = np.minimum(room, self._v)
-        reach = np.minimum(reach, self._a - self._sign * dq_step_prev)
-        if (room < self._braking_free).any():
-            reach = np.minimum(reach, braking_step(room, self._a))
-        lo, hi = -reach[0], reach[1]
+        return _step_box(q, dq_step_prev, self.q_min, self.q_max, self.v_step, self.a_step)
+
+
+@kernel
+def _step_box(
+    q: np.ndarray,
+    dq_step_prev: np.ndarray,
+    q_min: np.ndarray,
+    q_max: np.ndarray,
+    v_step: np.ndarray,
+    a_step: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`StepBounds.__call__`, compiled (see :mod:`qp_bimanual.jit`)."""
+    n = len(q)
+    lo, hi = np.empty(n), np.empty(n)
+    for j in range(n):
+        a, v = a_step[j], v_step[j]
+        room_down, room_up = q[j] - q_min[j], q_max[j] - q[j]
+        brake_down = max(math.sqrt(2.0 * a * max(room_down, 0.0)) - 0.5 * a, 0.0)
+        brake_up = max(math.sqrt(2.0 * a * max(room_up, 0.0)) - 0.5 * a, 0.0)
+        # the largest step allowed towards each limit
+        safe_down = min(room_down, v, brake_down)
+        safe_up = min(room_up, v, brake_up)
+        down = min(safe_down, a - dq_step_prev[j])
+        up = min(safe_up, a + dq_step_prev[j])
         # The braking bound is tight by design (δ(d − δ(d)) = δ(d) − a·dt²), so a box can
-        # collapse to a point; rounding must not read that as empty.
-        empty = lo > hi + EMPTY_BOX_TOLERANCE
-        if empty.any():
-            # position, velocity and braking stay; the acceleration bound yields
-            safe = np.minimum(np.minimum(room, self._v), braking_step(room, self._a))
-            lo = np.where(empty, -safe[0], lo)
-            hi = np.where(empty, safe[1], hi)
-        hi = np.maximum(hi, lo)
-        return lo, hi
+        # collapse to a point; rounding must not read that as empty. Where it is empty,
+        # position, velocity and braking stay and the acceleration bound yields.
+        if -down > up + EMPTY_BOX_TOLERANCE:
+            down, up = safe_down, safe_up
+        lo[j] = -down
+        hi[j] = max(up, -down)
+    return lo, hi
 
 
 @dataclass(eq=False)
@@ -203,8 +264,9 @@ class SelfCollisionAvoidance(Constraint):
 
     Attributes:
         margin: minimum distance kept [m].
-        trigger: pairs closer than this are measured exactly every tick [m] (> margin;
-            the clearance check is exact below it).
+        trigger: the groove backend's penalty starts below this distance [m] (> margin;
+            the QP's rows are chosen by :meth:`may_bind`, which at speed reaches beyond
+            it).
         braking_share: the share of the joints' deceleration along a pair's normal
             that its braking curve assumes [-], in (0, 1].
     """
@@ -228,24 +290,36 @@ class SelfCollisionAvoidance(Constraint):
         self,
         distance: np.ndarray,
         lipschitz: np.ndarray,
-        reach: np.ndarray,
+        step_lower: np.ndarray,
+        step_upper: np.ndarray,
         a_max: np.ndarray,
         dt: float,
+        among: np.ndarray | None = None,
     ) -> np.ndarray:
-        """Which pairs (k,) at ``distance`` [m] need a row this tick: those that could
-        come within their braking distance of the buffered margin.
+        """Indices of the pairs (of all P, or of those listed in ``among``) that need a
+        row this tick: those that could come within their braking distance of the
+        buffered margin. ``distance`` (P,) [m] are the pairs' distances (or lower bounds
+        on them), ``lipschitz`` (P, n) [m/rad] per-joint bounds |∂d/∂q_j| ≤ L_j.
 
-        With per-joint bounds |∂d/∂q_j| ≤ L_j (``lipschitz`` (k, n) [m/rad]) and steps
-        |Δq_j| ≤ ``reach`` (n,) [rad], a pair approaches by at most m = Σ L_j reach_j this
-        tick, and (weighted Cauchy–Schwarz) its stopping distance at the curve's
-        deceleration is at most S = Σ_j L_j reach_j² / (2 ``braking_share`` a_max,j dt²).
-        A pair farther than margin + buffer(m) + m + S cannot make its row bind before
-        the next tick looks again.
+        With steps |Δq_j| ≤ r_j = max(|lo_j|, |hi_j|) [rad] (the tick's box), a pair
+        approaches by at most m = Σ L_j r_j this tick, and (weighted Cauchy–Schwarz) its
+        stopping distance at the curve's deceleration is at most
+        S = Σ_j L_j r_j² / (2 ``braking_share`` a_max,j dt²). A pair farther than
+        margin + buffer(m) + m + S cannot make its row bind before the next tick looks
+        again.
         """
-        motion = lipschitz @ reach
-        stopping = lipschitz @ (reach * reach / (2.0 * self.braking_share * a_max * dt * dt))
-        buffer = LINEARISATION_BUFFER + LINEARISATION_SHARE * motion
-        return distance < self.margin + buffer + motion + stopping
+        candidates = np.arange(len(distance)) if among is None else among
+        return _may_bind(
+            distance,
+            lipschitz,
+            step_lower,
+            step_upper,
+            a_max,
+            dt,
+            self.margin,
+            self.braking_share,
+            np.asarray(candidates, dtype=np.int64),
+        )
 
     def approach_bounds(
         self,
@@ -255,21 +329,89 @@ class SelfCollisionAvoidance(Constraint):
         step_lower: np.ndarray,
         step_upper: np.ndarray,
         dt: float,
-        motion: np.ndarray | None = None,
+        sliding: np.ndarray,
+        lipschitz: np.ndarray,
     ) -> np.ndarray:
         """The right-hand sides [m] of the rows of pairs at ``distance`` (k,) with
         distance Jacobians ``J_distance`` (k, n), joint accelerations ``a_max`` (n,)
-        [rad/s²], the tick's step box, and ``motion`` (k,) [m] a bound on how far the
-        pair's bodies can move relative to each other this tick (see the class)."""
-        a_step = self.braking_share * (np.abs(J_distance) @ a_max) * (dt * dt)
-        buffer = LINEARISATION_BUFFER
-        if motion is not None:
-            buffer = buffer + LINEARISATION_SHARE * motion
-        x = distance - self.margin - buffer
-        allowed = np.where(x >= 0.0, braking_step(x, a_step), PENETRATION_RECOVERY * x)
-        # least approach −max J Δq over the box: per joint, the better end of it
-        least = -np.maximum(J_distance * step_lower, J_distance * step_upper).sum(axis=1)
-        return np.maximum(allowed, least + 1e-9)
+        [rad/s²] and the tick's step box. The buffer's motion m bounds how far each
+        pair's bodies move relative to each other this tick: the witness points'
+        ``sliding`` (k,) [m] at the box's centre plus what the box lets the joints change
+        it, Σ_j L_j (hi_j − lo_j)/2 (``lipschitz`` (k, n) [m/rad])."""
+        return _approach_bounds(
+            distance,
+            J_distance,
+            a_max,
+            step_lower,
+            step_upper,
+            dt,
+            sliding,
+            lipschitz,
+            self.margin,
+            self.braking_share,
+        )
+
+
+@kernel
+def _may_bind(
+    d: np.ndarray,
+    L: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    a_max: np.ndarray,
+    dt: float,
+    margin: float,
+    share: float,
+    candidates: np.ndarray,
+) -> np.ndarray:
+    """:meth:`SelfCollisionAvoidance.may_bind`, compiled (see :mod:`qp_bimanual.jit`)."""
+    out = np.empty(len(candidates), dtype=np.int64)
+    count = 0
+    for k in candidates:
+        motion = 0.0  # m = Σ L_j r_j
+        stopping = 0.0  # S dt² = Σ L_j r_j² / (2 share a_max,j)
+        for j in range(len(lo)):
+            r = max(abs(lo[j]), abs(hi[j]))
+            motion += L[k, j] * r
+            stopping += L[k, j] * r * r / (2.0 * share * a_max[j])
+        buffer = LINEARISATION_BUFFER + LINEARISATION_SHARE * motion
+        if d[k] < margin + buffer + motion + stopping / (dt * dt):
+            out[count] = k
+            count += 1
+    return out[:count]
+
+
+@kernel
+def _approach_bounds(
+    d: np.ndarray,
+    J: np.ndarray,
+    a_max: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    dt: float,
+    sliding: np.ndarray,
+    L: np.ndarray,
+    margin: float,
+    share: float,
+) -> np.ndarray:
+    """:meth:`SelfCollisionAvoidance.approach_bounds`, compiled."""
+    out = np.empty(len(d))
+    for i in range(len(d)):
+        deceleration = 0.0  # Σ_j |J_d,j| a_max,j [m/s²]
+        least = 0.0  # −max J_d Δq over the box: per joint, the better end of it
+        motion = sliding[i]  # + Σ_j L_j (hi_j − lo_j)/2
+        for j in range(len(lo)):
+            deceleration += abs(J[i, j]) * a_max[j]
+            least -= max(J[i, j] * lo[j], J[i, j] * hi[j])
+            motion += L[i, j] * 0.5 * (hi[j] - lo[j])
+        a_step = share * deceleration * dt * dt
+        x = d[i] - margin - (LINEARISATION_BUFFER + LINEARISATION_SHARE * motion)
+        if x >= 0.0:
+            allowed = max(math.sqrt(2.0 * a_step * x) - 0.5 * a_step, 0.0)
+        else:
+            allowed = PENETRATION_RECOVERY * x
+        out[i] = max(allowed, least + 1e-9)
+    return out
 
 
 # Inside the margin a pair must separate by this fraction of its penetration per tick.

@@ -155,41 +155,66 @@ def test_a_failed_solve_decelerates_within_the_acceleration_limit(default_robot)
     assert controller.stats.non_finite_outputs == 60
 
 
-def test_clearance_bound_is_certified_and_exact_below_the_threshold(default_robot) -> None:
-    """Over random steps the carried lower bound never exceeds the exact minimum
-    distance, and where the minimum is below the threshold it is reported exactly."""
-    monitor = ClearanceMonitor(default_robot, exact_below=0.05)
-    exact = ClearanceMonitor(default_robot, exact_below=math.inf)
+def test_clearance_is_exact_and_the_lipschitz_bounds_hold(default_robot) -> None:
+    """Over random steps the monitor's distances equal pinocchio's pair-by-pair exact
+    distances and the reported clearance is their minimum; and every pair's distance
+    changes by no more than its Lipschitz bound Σ_j c_j |Δq_j| (what the collision
+    rows' choice of pairs relies on), with steps up to 0.3 rad."""
+    import pinocchio as pin
+
+    monitor = ClearanceMonitor(default_robot)
+    collision = default_robot.wrapper.collision_model
+    geometry_data = pin.GeometryData(collision)
+    model = default_robot.wrapper.model
+    data = pin.Data(model)
+    q_full = np.array(default_robot.wrapper.state.q, dtype=float)
     rng = np.random.default_rng(3)
     q = default_robot.q_ready.copy()
-    for _ in range(300):
-        q = np.clip(q + rng.normal(0.0, 0.02, len(q)), default_robot.q_lower, default_robot.q_upper)
+    previous = None
+    for k in range(300):
+        scale = 0.02 if k % 2 else 0.3
+        q_prev = q
+        q = np.clip(
+            q + rng.normal(0.0, scale, len(q)), default_robot.q_lower, default_robot.q_upper
+        )
         reported = monitor.update(q)
-        truth = exact.clearance_at(q)
-        assert reported <= truth + 1e-9
-        if truth < 0.05:
-            assert reported == pytest.approx(truth, abs=1e-9)
-    assert 0 < monitor.exact_queries < 300 * monitor.n_pairs / 2  # the broad phase works
+        distances = monitor.distances.copy()
+        q_full[default_robot.q_index] = q
+        pin.forwardKinematics(model, data, q_full)
+        pin.updateGeometryPlacements(model, data, collision, geometry_data)
+        truth = np.array(
+            [
+                pin.computeDistance(collision, geometry_data, i).min_distance
+                for i in range(len(distances))
+            ]
+        )
+        np.testing.assert_allclose(distances, truth, atol=1e-9)
+        assert reported == pytest.approx(truth.min(), abs=1e-9)
+        if previous is not None:
+            change = np.abs(distances - previous)
+            assert np.all(change <= monitor.coefficients @ np.abs(q - q_prev) + 1e-9)
+        previous = distances
 
 
 def test_distance_jacobians_match_finite_differences(default_robot) -> None:
     """∂d/∂q of every pair agrees with central differences (capsule pairs, whose
     distance is analytic, to 1e-5; pairs with a box, whose GJK distance is exact to
     ~1e-6 m, to 1e-2 with a wider step)."""
-    monitor = ClearanceMonitor(default_robot, exact_below=math.inf)
+    monitor = ClearanceMonitor(default_robot)
     geometries = default_robot.wrapper.collision_model.geometryObjects
     rng = np.random.default_rng(1)
     pairs = np.arange(monitor.n_pairs)
     for _ in range(5):
         q = rng.uniform(0.8 * default_robot.q_lower, 0.8 * default_robot.q_upper)
-        distance = monitor.adopt(q) and monitor.lower_bound.copy()
+        monitor.update(q)
+        distance = monitor.distances.copy()
         J, _ = monitor.distance_jacobians(pairs)
         for j in range(default_robot.n_joints):
             fd = {}
             for h in (1e-6, 2e-4):  # analytic capsule distances; GJK's, exact to ~1e-6 m
                 e = np.zeros(len(q))
                 e[j] = h
-                fd[h] = (monitor._measure(q + e, pairs) - monitor._measure(q - e, pairs)) / (2 * h)
+                fd[h] = (monitor.distances_at(q + e) - monitor.distances_at(q - e)) / (2 * h)
             for k, (a, b) in enumerate(monitor._pairs):
                 if distance[k] < 1e-3:
                     continue  # in contact: not differentiable
@@ -198,14 +223,14 @@ def test_distance_jacobians_match_finite_differences(default_robot) -> None:
                     assert abs(fd[1e-6][k] - J[k, j]) < 1e-5, (k, j)
                 else:
                     assert abs(fd[2e-4][k] - J[k, j]) < 1e-2, (k, j)
-        monitor.adopt(q)
+        monitor.update(q)
 
 
 def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
     """The controller's minimum clearance equals an independent exact measurement of the
     commands it emitted, and stays above margin − tolerance on a close carry."""
     controller = SharedController(default_robot, ControllerConfig())
-    exact = ClearanceMonitor(default_robot, math.inf)
+    exact = ClearanceMonitor(default_robot)
     lowest = math.inf
     for k in range(300):
         squeeze = REST_HANDS.copy()
@@ -275,15 +300,15 @@ def test_a_hand_back_after_a_long_dropout_does_not_move_the_goal() -> None:
 def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
     """The witness points' relative motion over a small joint step (what the rows'
     buffer covers) agrees with the motion of those material points."""
-    monitor = ClearanceMonitor(default_robot, exact_below=math.inf)
+    monitor = ClearanceMonitor(default_robot)
     q = default_robot.q_ready.copy()
-    monitor.adopt(q)
+    monitor.update(q)
     pairs = np.arange(monitor.n_pairs)
     data = monitor._data
     local = []  # each witness point in its body's joint frame
     for k in pairs:
         joint_a, joint_b = monitor._pair_joints[k]
-        result = monitor._witness[k]
+        result = monitor._geometry_data.distanceResults[int(k)]
         local.append(
             (
                 joint_a,
@@ -296,7 +321,7 @@ def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
     _, sliding = monitor.distance_jacobians(pairs, step)
 
     def relative(q: np.ndarray) -> np.ndarray:
-        monitor._measure(q, pairs[:1])  # forward kinematics at q
+        monitor.clearance_at(q)  # forward kinematics at q
         return np.array([data.oMi[b].act(pb) - data.oMi[a].act(pa) for a, b, pa, pb in local])
 
     moved = np.linalg.norm(relative(q + step) - relative(q), axis=1)
@@ -316,7 +341,7 @@ def test_adversarial_stream_never_breaks_a_limit(default_robot) -> None:
     controller = SharedController(
         default_robot, ControllerConfig(), ActionClassifier.load(DEFAULT_MODEL)
     )
-    exact = ClearanceMonitor(default_robot, math.inf)
+    exact = ClearanceMonitor(default_robot)
     floor = controller.self_collision.margin - CLEARANCE_TOLERANCE
     q_prev, step_prev = controller.q.copy(), np.zeros(default_robot.n_joints)
     kinds = set()

@@ -51,6 +51,7 @@ import numpy as np
 from qp_bimanual.deps import require
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.jit import kernel
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.safety import ClearanceMonitor
 from qp_bimanual.tasks import (
@@ -311,36 +312,42 @@ class _CompiledSelfCollision(_Compiled):
 
     def refresh(self, q: np.ndarray, step_lower: np.ndarray, step_upper: np.ndarray) -> None:
         """Rows for the solve from controlled joints ``q`` within the step box."""
-        backend, spec = self.backend, self.spec
-        monitor = backend.clearance_monitor(spec.trigger)
+        backend, spec, robot = self.backend, self.spec, self.backend.robot
+        monitor = backend.clearance_monitor()
         monitor.update(q)
-        robot = backend.robot
-        reach = np.maximum(np.abs(step_lower), np.abs(step_upper))  # [rad] this tick
-        # pairs that could need braking, judged on the certified lower bounds (a fast arm
-        # must start braking beyond the trigger distance), then on exact distances
-        pairs = np.flatnonzero(
-            spec.may_bind(monitor.lower_bound, monitor.coefficients, reach, robot.a_max, backend.dt)
-        )
-        distance = monitor.make_exact(pairs)
-        lipschitz = monitor.coefficients[pairs]
-        binding = spec.may_bind(distance, lipschitz, reach, robot.a_max, backend.dt)
-        pairs, distance, lipschitz = pairs[binding], distance[binding], lipschitz[binding]
+        lipschitz, a_max, dt = monitor.coefficients, robot.a_max, backend.dt
+        # pairs that could need braking (a fast arm must start braking far out)
+        pairs = spec.may_bind(monitor.distances, lipschitz, step_lower, step_upper, a_max, dt)
         self.rows = len(pairs)
         if not len(pairs):
             self.handle.A, self.handle.b = self._idle
             return
         # ∂d/∂q (k, n), and how far the witness points move relative to each other this
-        # tick if the joints keep their step (the box's centre), plus as much as the box
-        # lets them change it
+        # tick if the joints keep their step (the box's centre)
         J, sliding = monitor.distance_jacobians(pairs, 0.5 * (step_lower + step_upper))
-        motion = sliding + lipschitz @ (0.5 * (step_upper - step_lower))
         bound = spec.approach_bounds(
-            distance, J, robot.a_max, step_lower, step_upper, backend.dt, motion
+            monitor.distances[pairs], J, a_max, step_lower, step_upper, dt, sliding,
+            lipschitz[pairs],
+        )  # fmt: skip
+        self.handle.A, self.handle.b = _half_spaces(
+            J, bound, q, robot.q_index, self._idle[0].shape[1]
         )
-        A = np.zeros((len(pairs), self._idle[0].shape[1]))
-        A[:, robot.q_index] = -J
-        self.handle.A = A
-        self.handle.b = bound - J @ q  # −J (q⁺ − q) ≤ bound
+
+
+@kernel
+def _half_spaces(
+    J: np.ndarray, bound: np.ndarray, q: np.ndarray, q_index: np.ndarray, nq: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The rows −J_d (q⁺ − q) ≤ bound as A q⁺ ≤ b over placo's nq configuration
+    entries (controlled joint j at ``q_index[j]``)."""
+    k, n = J.shape
+    A = np.zeros((k, nq))
+    b = bound.copy()
+    for i in range(k):
+        for j in range(n):
+            A[i, q_index[j]] = -J[i, j]
+            b[i] -= J[i, j] * q[j]
+    return A, b
 
 
 class PlacoQPBackend:
@@ -462,11 +469,11 @@ class PlacoQPBackend:
     def _make_self_collision(self, spec: SelfCollisionAvoidance) -> _Compiled:
         return _CompiledSelfCollision(spec.name, self)
 
-    def clearance_monitor(self, exact_below: float) -> ClearanceMonitor:
+    def clearance_monitor(self) -> ClearanceMonitor:
         """The clearance monitor the self-collision rows read (the controller's, shared
         with its safety check, or one of the backend's own)."""
-        if self._clearance is None or self._clearance.exact_below < exact_below:
-            self._clearance = ClearanceMonitor(self.robot, exact_below)
+        if self._clearance is None:
+            self._clearance = ClearanceMonitor(self.robot)
         return self._clearance
 
     def _compile(self, spec: Task | Constraint) -> _Compiled:

@@ -1,0 +1,40 @@
+"""Compiled kernels for the tick's small-array arithmetic (numba, loaded on first use).
+
+Per tick the self-collision rows work on a handful of pairs and ~15 joints. In NumPy
+each of the ~40 vector operations that takes costs 1–5 µs of call overhead, whatever
+the array size, so the rows cost a few hundred µs; the same loops compiled cost a few µs
+a call. A kernel is written as plain Python loops over NumPy arrays (floats, ints,
+bools; no ``None``), so that it reads as the math it states and runs uncompiled too.
+
+``@kernel`` compiles on the first call (numba ``njit``, cached on disk next to the
+source, so only the first process after an install pays the ~1 s per kernel).
+``QP_BIMANUAL_NO_JIT=1`` runs every kernel as plain Python (for debugging; ~100× slower).
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from typing import Any
+
+from qp_bimanual.deps import require
+
+
+class kernel:
+    """Decorator: ``fn`` compiled by numba (``njit``, cached) on its first call."""
+
+    def __init__(self, fn: Callable[..., Any]) -> None:
+        self.py_func = fn
+        self.__doc__, self.__name__ = fn.__doc__, fn.__name__
+        self._call: Callable[..., Any] = self._first_call
+
+    def __call__(self, *args: Any) -> Any:
+        return self._call(*args)
+
+    def _first_call(self, *args: Any) -> Any:
+        if os.environ.get("QP_BIMANUAL_NO_JIT") == "1":
+            self._call = self.py_func
+        else:
+            numba = require("numba", "the compiled kernels of the self-collision rows")
+            self._call = numba.njit(cache=True, nogil=True)(self.py_func)
+        return self._call(*args)
