@@ -17,7 +17,13 @@ of the controller's own counters:
 * recovery: after every burst, the first tick at which both arms are engaged, valid
   and within 10 mm / 5° of their goals, and whether it comes within 0.5 s of valid
   input. Ticks with an assistance mode engaged (the LSTM's choice: a hold keeps the
-  hand off its mimicry goal by design) do not count towards the wait.
+  hand off its mimicry goal by design) do not count towards the wait. A burst not
+  recovered at 0.5 s is judged against what the robot can reach at all: IK iterated to
+  convergence from the current configuration on a separate model (placo: joint limits
+  and self-collision, no velocity or acceleration limits). If even that stays more than
+  10 mm / 5° from the goals (clutching and absorbed tracker jumps move the mapping, so
+  the stream's goals wander, out of reach at times), the burst is counted as
+  ``out_of_reach`` rather than ``not_recovered``.
 
 Exit status 1 when any violation, exception or non-finite command occurred.
 """
@@ -37,6 +43,47 @@ RECOVERY_TIME = 0.5  # [s]
 RECOVERED_POSITION = 0.010  # [m]
 RECOVERED_ANGLE = math.radians(5.0)  # [rad]
 SLACK = 1e-9  # [rad]
+
+
+class _Reach:
+    """Whether pose goals are reachable at all: placo IK iterated to convergence from a
+    configuration, on a model of its own (joint limits and placo's self-collision
+    constraint; no velocity or acceleration limits)."""
+
+    ITERATIONS = 80
+
+    def __init__(self) -> None:
+        import placo
+
+        from qp_bimanual.hands import SIDES
+        from qp_bimanual.robot import load_robot
+
+        self.robot = robot = load_robot("qpb-torso")
+        self.solver = solver = placo.KinematicsSolver(robot.wrapper)
+        solver.mask_fbase(True)
+        solver.enable_joint_limits(True)
+        solver.enable_velocity_limits(False)
+        self.tasks = [solver.add_frame_task(robot.ee_frame(side), np.eye(4)) for side in SIDES]
+        for task in self.tasks:
+            task.configure("goal", "soft", 1.0, 0.1)
+        collisions = solver.add_avoid_self_collisions_constraint()
+        collisions.self_collisions_margin = robot.description.self_collision.margin
+        collisions.self_collisions_trigger = robot.description.self_collision.trigger
+        solver.add_regularization_task(1e-6)
+
+    def reachable(self, q: np.ndarray, T_world_goal: np.ndarray) -> bool:
+        from qp_bimanual.controller import _pose_errors
+
+        robot = self.robot
+        robot.set_q(q)
+        for task, T in zip(self.tasks, T_world_goal):
+            task.T_world_frame = T
+        for _ in range(self.ITERATIONS):
+            self.solver.solve(True)
+            robot.wrapper.update_kinematics()
+        T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
+        position, angle = _pose_errors(T_ee, T_world_goal)
+        return bool(position.max() <= RECOVERED_POSITION and angle.max() <= RECOVERED_ANGLE)
 
 
 def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
@@ -66,7 +113,9 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "bursts": 0,
         "recovered": 0,
         "not_recovered": 0,
+        "out_of_reach": 0,
     }
+    reach = _Reach()
     bursts: dict[str, int] = {}
     failed_recoveries: dict[str, int] = {}
     recovery_ticks: list[int] = []
@@ -74,6 +123,8 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     violations: list[dict] = []  # the first clearance violations, for diagnosis
     q_prev, step_prev = controller.q.copy(), np.zeros(robot.n_joints)
     waiting: tuple[str, int] | None = None  # burst kind, ticks since it ended
+    deadline = int(round(RECOVERY_TIME / dt))  # [ticks]
+    out_of_reach: bool | None = None  # the waited-on goals out of reach at the deadline
     last_burst = None
     t0 = time.perf_counter()
     for k, tick in enumerate(AdversarialStream(seed, dt).ticks(ticks)):
@@ -127,6 +178,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             counts["bursts"] += 1
             bursts[last_burst] = bursts.get(last_burst, 0) + 1
             waiting = (last_burst, 0)
+            out_of_reach = None
         if waiting is not None:
             kind, waited = waiting
             d = command.diagnostics
@@ -136,17 +188,26 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
                 and float(d.position_error_m.max()) <= RECOVERED_POSITION
                 and float(d.orientation_error_rad.max()) <= RECOVERED_ANGLE
             )
+            if not tracking and waited > deadline and out_of_reach is None:
+                out_of_reach = not reach.reachable(q, command.T_world_goal)
             if tracking:
-                counts["recovered" if waited * dt <= RECOVERY_TIME else "not_recovered"] += 1
+                late = waited > deadline
+                verdict = "not_recovered" if late else "recovered"
+                if late and out_of_reach is True:
+                    verdict = "out_of_reach"
+                counts[verdict] += 1
                 recovery_ticks.append(waited)
-                if waited * dt > RECOVERY_TIME:
+                if verdict == "not_recovered":
                     failed_recoveries[kind] = failed_recoveries.get(kind, 0) + 1
                 waiting = None
             elif d.mode is None and not d.invalid_hands.any():
                 waiting = (kind, waited + 1)
     wall = time.perf_counter() - t0
     if waiting is not None:  # the run ended while waiting: judge what there was
-        counts["recovered" if waiting[1] * dt <= RECOVERY_TIME else "not_recovered"] += 1
+        late = waiting[1] > deadline
+        counts[
+            "recovered" if not late else "out_of_reach" if out_of_reach else "not_recovered"
+        ] += 1
     stats = controller.stats
     return {
         "seed": seed,

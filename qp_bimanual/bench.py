@@ -5,9 +5,11 @@ turns in blocks of 500 ticks, so their ratios are measured side by side. Stages:
 ``policy`` (assistance policy, including the self-handover NLP), ``arbitration`` (the
 NLP alone, on the ticks it runs), ``qp`` (placo solve, which includes the self-collision
 distance queries when on), ``safety`` (verification, clamping, forward kinematics) and
-``tick`` (the whole ``SharedController.step``). ``self_collision`` is the pair-distance
-query alone (``RobotWrapper.distances()`` on the same configuration), timed outside the
-tick, to show what collision avoidance costs inside ``qp``.
+``tick`` (the whole ``SharedController.step``). ``self_collision`` is the exact
+all-pair distance query alone (a :class:`~qp_bimanual.safety.ClearanceMonitor` of its
+own measuring the emitted command: one pinocchio ``computeDistances`` and the read-back),
+timed outside the tick; the tick makes that query once (the safety stage's check, whose
+distances the next tick's collision rows reuse).
 
 Every robot runs plain mimicry (action ``null``) and full shared control (action
 ``lstm``: the online classifier recognises the action every tick, ``classify`` stage,
@@ -80,9 +82,11 @@ class _Bench:
         from qp_bimanual.input import SimulatedOperatorSource
         from qp_bimanual.policy import AssistanceConfig
         from qp_bimanual.robot import load_robot
+        from qp_bimanual.safety import ClearanceMonitor
 
         self.robot = load_robot(robot_name)
         self.self_collision = self_collision
+        self._distances = ClearanceMonitor(load_robot(robot_name))
         self.action = action
         assistance = AssistanceConfig()
         if fixed_offset_priority is not None:
@@ -103,14 +107,13 @@ class _Bench:
         self.stages: dict[str, list[float]] = {key: [] for key in (*TIMED_STAGES, "self_collision")}
 
     def run(self, n: int) -> None:
-        distances = self.robot.wrapper.distances
         clock = time.perf_counter
         for _ in range(n):
             t, frame = self.frames[self.k]
             command = self.controller.step(frame, t, self._step_action)
             if self.self_collision:
                 t0 = clock()
-                distances()
+                self._distances.update(command.q)
                 t_sc = (clock() - t0) * 1e6
             if self.k >= WARMUP_TICKS:
                 for key, value in command.diagnostics.timing_us.items():

@@ -12,10 +12,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from qp_bimanual.controller import ControllerConfig, SharedController
+from qp_bimanual.geometry import quat_to_matrix
 from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor
-from qp_bimanual.tasks import StepBounds, braking_step, braking_target
+from qp_bimanual.tasks import SelfCollisionAvoidance, StepBounds, braking_step, braking_target
 
 DT = 0.01  # [s]
 
@@ -208,7 +209,7 @@ def test_distance_jacobians_match_finite_differences(default_robot) -> None:
         q = rng.uniform(0.8 * default_robot.q_lower, 0.8 * default_robot.q_upper)
         monitor.update(q)
         distance = monitor.distances.copy()
-        J, _ = monitor.distance_jacobians(pairs)
+        J, _, _ = monitor.distance_jacobians(pairs)
         for j in range(default_robot.n_joints):
             fd = {}
             for h in (1e-6, 2e-4):  # analytic capsule distances; GJK's, exact to ~1e-6 m
@@ -297,18 +298,20 @@ def test_a_hand_back_after_a_long_dropout_does_not_move_the_goal() -> None:
     assert out.rejected_jump.all()
 
 
-def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
-    """The witness points' relative motion over a small joint step (what the rows'
-    buffer covers) agrees with the motion of those material points."""
+def test_witness_point_motion_and_sliding_rows_match_finite_differences(default_robot) -> None:
+    """Over a small joint step the witness points' relative motion r agrees with the
+    motion of those material points, and the sliding rows give their speed along the
+    tangential part t = r − (nᵀr) n: J_t Δq = |t|."""
     monitor = ClearanceMonitor(default_robot)
     q = default_robot.q_ready.copy()
     monitor.update(q)
     pairs = np.arange(monitor.n_pairs)
     data = monitor._data
-    local = []  # each witness point in its body's joint frame
+    local, normals = [], []  # each witness point in its body's joint frame
     for k in pairs:
         joint_a, joint_b = monitor._pair_joints[k]
         result = monitor._geometry_data.distanceResults[int(k)]
+        normals.append(np.array(result.normal))
         local.append(
             (
                 joint_a,
@@ -318,14 +321,17 @@ def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
             )
         )
     step = np.random.default_rng(2).normal(0.0, 1e-6, default_robot.n_joints)
-    _, sliding = monitor.distance_jacobians(pairs, step)
+    _, sliding, J_sliding = monitor.distance_jacobians(pairs, step)
 
     def relative(q: np.ndarray) -> np.ndarray:
         monitor.clearance_at(q)  # forward kinematics at q
         return np.array([data.oMi[b].act(pb) - data.oMi[a].act(pa) for a, b, pa, pb in local])
 
-    moved = np.linalg.norm(relative(q + step) - relative(q), axis=1)
-    np.testing.assert_allclose(sliding, moved, rtol=1e-3, atol=1e-12)
+    r = relative(q + step) - relative(q)
+    np.testing.assert_allclose(sliding, np.linalg.norm(r, axis=1), rtol=1e-3, atol=1e-12)
+    n = np.array(normals)
+    t = r - (r * n).sum(axis=1, keepdims=True) * n
+    np.testing.assert_allclose(J_sliding @ step, np.linalg.norm(t, axis=1), rtol=1e-3, atol=1e-12)
 
 
 def test_adversarial_stream_never_breaks_a_limit(default_robot) -> None:
@@ -411,3 +417,80 @@ def shared_controller():
     for k in range(20):
         controller.step(hand_frame(k * DT, REST_HANDS))
     return controller
+
+
+def _random_rows(rng: np.random.Generator, k: int = 6, n: int = 15) -> tuple:
+    """Random inputs of SelfCollisionAvoidance.approach_rows: distances across the
+    margin, distance and sliding Jacobians, a step box around a previous step."""
+    distance = rng.uniform(0.0, 0.06, k)
+    J_distance = rng.normal(0.0, 0.3, (k, n))
+    J_sliding = rng.normal(0.0, 0.3, (k, n)) * (rng.random((k, 1)) < 0.7)
+    step = rng.normal(0.0, 0.02, n)
+    lo, hi = step - 0.0025, step + 0.0025
+    return (
+        distance,
+        J_distance,
+        J_sliding,
+        np.full(n, 25.0),
+        lo,
+        hi,
+        DT,
+        rng.uniform(0, 0.5, (k, n)),
+    )
+
+
+def test_collision_rows_are_feasible_and_relax_to_the_braking_step() -> None:
+    """Every pair's rows admit together the box step that separates that pair fastest;
+    all relaxed rows of all pairs admit the box's strongest braking step (so the rows
+    and the box can never be infeasible once relaxed); a pair that does not slide has
+    one row, a sliding pair two (approach ± sliding)."""
+    spec = SelfCollisionAvoidance("self_collision")
+    rng = np.random.default_rng(5)
+    for _ in range(200):
+        distance, J_d, J_t, a_max, lo, hi, dt, L = args = _random_rows(rng)
+        g, bound, relaxed = spec.approach_rows(*args)
+        sliding = np.abs(J_t).sum(axis=1) > 0
+        assert len(g) == len(distance) + sliding.sum()
+        assert np.all(relaxed >= bound)
+        braking = np.minimum(np.maximum(0.0, lo), hi)
+        assert np.all(g @ braking <= relaxed)
+        row = 0
+        for i in range(len(distance)):
+            separating = np.where(J_d[i] > 0.0, hi, lo)
+            rows = slice(row, row + 1 + int(sliding[i]))
+            assert np.all(g[rows] @ separating <= bound[rows])
+            row = rows.stop
+
+
+def test_compiled_kernels_agree_with_their_python_source() -> None:
+    """Each numba kernel on the tick's path gives what its plain-Python source gives (the
+    source is what QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
+    from qp_bimanual.backends.qp import _half_spaces
+    from qp_bimanual.safety import distance_rows
+    from qp_bimanual.tasks import limits
+
+    rng = np.random.default_rng(11)
+    spec = SelfCollisionAvoidance("self_collision")
+    distance, J_d, J_t, a_max, lo, hi, dt, L = _random_rows(rng)
+    n = J_d.shape[1]
+    pose = np.eye(4)
+    pose[:3, :3] = quat_to_matrix(
+        np.array([0.3, -0.2, 0.5, 0.8]) / np.linalg.norm([0.3, -0.2, 0.5, 0.8])
+    )
+    pose[:3, 3] = [0.3, 0.1, 0.2]
+    witness = rng.normal(0.0, 0.3, (6, 3, 3))
+    box = (-np.ones(n), np.ones(n), np.full(n, 0.03), np.full(n, 0.0025))
+    settings = (spec.margin, spec.braking_share)
+    support = np.ones((6, n))
+    calls = [
+        (limits._step_box, (rng.normal(0, 1, n), rng.normal(0, 0.02, n), *box)),
+        (limits._may_bind, (distance, L, lo, hi, a_max, dt, *settings, np.arange(6))),
+        (limits._approach_rows, (distance, J_d, J_t, a_max, lo, hi, dt, L, *settings)),
+        (limits._braking_target, (np.eye(4), pose, pose, 3e-4, 1e-3)),
+        (distance_rows, (J_d, witness, np.arange(6), support, support, lo)),
+        (_half_spaces, (J_d, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
+    ]
+    for kernel, args in calls:
+        compiled, plain = kernel(*args), kernel.py_func(*args)
+        for a, b in zip(*(x if isinstance(x, tuple) else (x,) for x in (compiled, plain))):
+            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=kernel.__name__)
