@@ -179,12 +179,11 @@ class ClearanceMonitor:
 
     def distance_jacobians(
         self, pairs: np.ndarray, step: np.ndarray | None = None
-    ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray | None]:
+    ) -> tuple[np.ndarray, np.ndarray | None]:
         """∂d/∂q (len(pairs), n) over the controlled joints at the last update's
-        configuration; with a joint ``step`` [rad] also how far each pair's witness
-        points move relative to each other over that step [m] and the Jacobians (k, n)
-        of their relative speed along the tangential part of that motion, to first
-        order (see :func:`distance_rows`)."""
+        configuration, and (with a joint ``step`` [rad]) how far each pair's witness
+        points move relative to each other over that step [m], to first order (see
+        :func:`distance_rows`)."""
         results = self._results_at_q()
         if self._jacobians_at is None:
             self.pin.computeJointJacobians(self._model, self._data, self._q_full)
@@ -195,7 +194,7 @@ class ClearanceMonitor:
                 for r in map(results.__getitem__, pairs.tolist())
             ]
         ).reshape(len(pairs), 3, 3)  # normal, point on a, point on b
-        grad, sliding, tangential = distance_rows(
+        grad, sliding = distance_rows(
             self._data.J[:, self._v_cols],
             witness,
             np.asarray(pairs, dtype=np.int64),
@@ -203,9 +202,7 @@ class ClearanceMonitor:
             self._support_b,
             _NO_STEP if step is None else np.asarray(step, dtype=float),
         )
-        if step is None:
-            return grad, None, None
-        return grad, sliding, tangential
+        return grad, None if step is None else sliding
 
 
 _NO_STEP = np.zeros(0)
@@ -219,62 +216,49 @@ def distance_rows(
     support_a: np.ndarray,
     support_b: np.ndarray,
     step: np.ndarray,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Distance Jacobians (k, n) of ``pairs``; with a joint ``step`` (n,) [rad] (else
-    zeros) also their witness points' relative motion (k,) [m] over it and the
-    Jacobians (k, n) of the relative speed along the tangential part t of that motion.
+) -> tuple[np.ndarray, np.ndarray]:
+    """Distance Jacobians (k, n) of ``pairs`` and their witness points' relative motion
+    (k,) [m] over ``step`` (n,) [rad] (zeros when ``step`` is empty).
 
     With witness points p₁ on body a, p₂ on body b and unit normal n from p₁ to p₂
     (``witness`` (k, 3, 3): n, p₁, p₂), ḋ = nᵀ(v_p₂ − v_p₁). In pinocchio's world-frame
     joint Jacobians ``J`` (6, n) (a body's spatial velocity [v; ω] taken at the world
-    origin), a point p of body i moves with v_p = v_i + ω_i × p, so for any direction e
-    eᵀ v_p = [e; p × e]ᵀ J S_i q̇, S_i (``support_a``/``support_b`` (P, n), 0/1) the
-    joints that move body i. The tangential rows use e = t/|t|, t = r − (nᵀr) n, r the
-    relative motion over ``step``.
+    origin), a point p of body i moves with v_p = v_i + ω_i × p, so
+    nᵀ v_p = [n; p × n]ᵀ J S_i q̇, S_i (``support_a``/``support_b`` (P, n), 0/1) the
+    joints that move body i.
     """
     k, n = len(pairs), J.shape[1]
     grad = np.zeros((k, n))
-    tangential = np.zeros((k, n))
     sliding = np.zeros(k)
     with_step = len(step) == n
-    e = np.empty((2, 3))  # the directions: normal, then tangential
     for i in range(k):
-        e[0] = witness[i, 0]
-        directions = 1
-        if with_step:
-            r = np.zeros(3)  # v_p₂ − v_p₁ over the step
-            for side in range(2):
-                sign, S = (-1.0, support_a[pairs[i]]) if side == 0 else (1.0, support_b[pairs[i]])
-                p = witness[i, 1 + side]
-                v, w = np.zeros(3), np.zeros(3)  # the body's [v; ω] over the step
-                for j in range(n):
-                    if S[j] != 0.0:
-                        v += J[:3, j] * step[j]
-                        w += J[3:, j] * step[j]
-                r[0] += sign * (v[0] + w[1] * p[2] - w[2] * p[1])
-                r[1] += sign * (v[1] + w[2] * p[0] - w[0] * p[2])
-                r[2] += sign * (v[2] + w[0] * p[1] - w[1] * p[0])
-            sliding[i] = math.sqrt(r[0] * r[0] + r[1] * r[1] + r[2] * r[2])
-            t = r - (r[0] * e[0, 0] + r[1] * e[0, 1] + r[2] * e[0, 2]) * e[0]
-            t_norm = math.sqrt(t[0] * t[0] + t[1] * t[1] + t[2] * t[2])
-            if t_norm > 1e-12:
-                e[1] = t / t_norm
-                directions = 2
-        for d in range(directions):
-            out = grad if d == 0 else tangential
-            ex, ey, ez = e[d, 0], e[d, 1], e[d, 2]
-            for side in range(2):
-                sign, S = (-1.0, support_a[pairs[i]]) if side == 0 else (1.0, support_b[pairs[i]])
-                px, py, pz = (
-                    witness[i, 1 + side, 0],
-                    witness[i, 1 + side, 1],
-                    witness[i, 1 + side, 2],
-                )
-                mx, my, mz = py * ez - pz * ey, pz * ex - px * ez, px * ey - py * ex  # p × e
-                for j in range(n):
-                    if S[j] != 0.0:
-                        out[i, j] += sign * (
-                            ex * J[0, j] + ey * J[1, j] + ez * J[2, j]
-                            + mx * J[3, j] + my * J[4, j] + mz * J[5, j]
-                        )  # fmt: skip
-    return grad, sliding, tangential
+        nx, ny, nz = witness[i, 0, 0], witness[i, 0, 1], witness[i, 0, 2]
+        rx = ry = rz = 0.0  # v_p₂ − v_p₁
+        for side in range(2):
+            if side == 0:
+                sign, S = -1.0, support_a[pairs[i]]
+            else:
+                sign, S = 1.0, support_b[pairs[i]]
+            px, py, pz = witness[i, 1 + side, 0], witness[i, 1 + side, 1], witness[i, 1 + side, 2]
+            mx, my, mz = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx  # p × n
+            vx = vy = vz = wx = wy = wz = 0.0  # the body's [v; ω] over the step
+            for j in range(n):
+                if S[j] == 0.0:
+                    continue
+                grad[i, j] += sign * (
+                    nx * J[0, j] + ny * J[1, j] + nz * J[2, j]
+                    + mx * J[3, j] + my * J[4, j] + mz * J[5, j]
+                )  # fmt: skip
+                if with_step:
+                    s = step[j]
+                    vx += J[0, j] * s
+                    vy += J[1, j] * s
+                    vz += J[2, j] * s
+                    wx += J[3, j] * s
+                    wy += J[4, j] * s
+                    wz += J[5, j] * s
+            rx += sign * (vx + wy * pz - wz * py)
+            ry += sign * (vy + wz * px - wx * pz)
+            rz += sign * (vz + wx * py - wy * px)
+        sliding[i] = math.sqrt(rx * rx + ry * ry + rz * rz)
+    return grad, sliding

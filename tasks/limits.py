@@ -249,30 +249,18 @@ class SelfCollisionAvoidance(Constraint):
     For each pair that could need braking this tick (:meth:`may_bind`: closer than the
     margin plus its worst-case approach and stopping distance, which at speed reaches
     beyond ``trigger``), with distance d, x = d − margin − b (b a buffer for the
-    linearisation error, see :data:`LINEARISATION_BUFFER`), ∂d/∂q = J_d and J_t the
-    Jacobian of the witness points' relative speed along the tangential part of their
-    current motion, the step must satisfy
+    linearisation error, see :data:`LINEARISATION_BUFFER`) and
+    ∂d/∂q = J_d, the step must satisfy
 
-        g Δq ≤ max(δ(x), m)   (x ≥ 0),     g Δq ≤ max(κ x, m)   (x < 0),
-        g = −J_d ± β J_t   (two rows; one, g = −J_d, for a pair that does not slide),
+        −J_d Δq ≤ max(δ(x), m)   (x ≥ 0),     −J_d Δq ≤ max(κ x, m)   (x < 0),
 
-    i.e. the approach speed plus β times the sliding speed stays within the braking
-    step. The sliding term is there because a witness point that slides over an edge
-    (of the torso box, say) turns sliding into approach within a tick: with β =
-    :data:`SLIDING_WEIGHT` = 1 the whole relative speed of the pair, whatever direction
-    it takes next, is one the pair can still brake from before the margin (the speed
-    and separation rule of collaborative robotics, applied to the robot's own bodies).
-    δ is the :func:`braking_step` at the row's deceleration a_g = ``braking_share`` ·
-    Σ_j |g_j| a_max,j (what the joints can do along it, of which the curve claims a
-    share and leaves the rest to the tasks), κ = :data:`PENETRATION_RECOVERY` (inside
-    the margin the pair must separate by that fraction per tick), and m = g Δq* at the
-    step Δq* of the tick's box that separates the pair fastest (so a pair's rows are
-    never infeasible together: a pair that arrives too fast separates as hard as the
-    joints can). Rows of different pairs can still conflict; for that case each row
-    also has a relaxed bound max(bound, g Δq°) at the box's strongest braking step
-    Δq°_j = min(max(0, lo_j), hi_j), which every row of every pair admits (the
-    controller's own fallback step), so that the relaxed rows and the box are always
-    feasible together.
+    δ the :func:`braking_step` at the pair's deceleration a_d = ``braking_share`` ·
+    Σ_j |J_d,j| a_max,j (what the joints can do along the pair's normal, of which the
+    curve claims a share and leaves the rest to the tasks), κ =
+    :data:`PENETRATION_RECOVERY` (inside the margin the pair must separate by that
+    fraction per tick), and m the least approach the tick's joint box allows (so a row
+    is never infeasible on its own: when the pair arrives too fast it brakes as hard as
+    the joints can).
 
     Attributes:
         margin: minimum distance kept [m].
@@ -333,28 +321,35 @@ class SelfCollisionAvoidance(Constraint):
             np.asarray(candidates, dtype=np.int64),
         )
 
-    def approach_rows(
+    def approach_bounds(
         self,
         distance: np.ndarray,
         J_distance: np.ndarray,
-        J_sliding: np.ndarray,
         a_max: np.ndarray,
         step_lower: np.ndarray,
         step_upper: np.ndarray,
         dt: float,
+        sliding: np.ndarray,
         lipschitz: np.ndarray,
-    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """The rows g Δq ≤ bound (g (r, n), bound (r,) [m], r ≤ 2k), and their relaxed
-        bounds (see the class), of pairs at
-        ``distance`` (k,) with distance Jacobians ``J_distance`` and sliding-speed
-        Jacobians ``J_sliding`` (k, n), joint accelerations ``a_max`` (n,) [rad/s²] and
-        the tick's step box. The buffer grows with how far the box lets the pair's
-        bodies move relative to each other, Σ_j L_j (hi_j − lo_j)/2 (``lipschitz`` (k, n)
-        [m/rad])."""
-        return _approach_rows(
-            distance, J_distance, J_sliding, a_max, step_lower, step_upper, dt, lipschitz,
-            self.margin, self.braking_share,
-        )  # fmt: skip
+    ) -> np.ndarray:
+        """The right-hand sides [m] of the rows of pairs at ``distance`` (k,) with
+        distance Jacobians ``J_distance`` (k, n), joint accelerations ``a_max`` (n,)
+        [rad/s²] and the tick's step box. The buffer's motion m bounds how far each
+        pair's bodies move relative to each other this tick: the witness points'
+        ``sliding`` (k,) [m] at the box's centre plus what the box lets the joints change
+        it, Σ_j L_j (hi_j − lo_j)/2 (``lipschitz`` (k, n) [m/rad])."""
+        return _approach_bounds(
+            distance,
+            J_distance,
+            a_max,
+            step_lower,
+            step_upper,
+            dt,
+            sliding,
+            lipschitz,
+            self.margin,
+            self.braking_share,
+        )
 
 
 @kernel
@@ -387,62 +382,45 @@ def _may_bind(
 
 
 @kernel
-def _approach_rows(
+def _approach_bounds(
     d: np.ndarray,
-    J_d: np.ndarray,
-    J_t: np.ndarray,
+    J: np.ndarray,
     a_max: np.ndarray,
     lo: np.ndarray,
     hi: np.ndarray,
     dt: float,
+    sliding: np.ndarray,
     L: np.ndarray,
     margin: float,
     share: float,
-) -> tuple[np.ndarray, np.ndarray]:
-    """:meth:`SelfCollisionAvoidance.approach_rows`, compiled."""
-    k, n = J_d.shape
-    g = np.empty((2 * k, n))
-    bound = np.empty(2 * k)
-    relaxed = np.empty(2 * k)
-    rows = 0
-    for i in range(k):
-        motion = 0.0  # Σ_j L_j (hi_j − lo_j)/2
-        sliding = False
-        for j in range(n):
+) -> np.ndarray:
+    """:meth:`SelfCollisionAvoidance.approach_bounds`, compiled."""
+    out = np.empty(len(d))
+    for i in range(len(d)):
+        deceleration = 0.0  # Σ_j |J_d,j| a_max,j [m/s²]
+        least = 0.0  # −max J_d Δq over the box: per joint, the better end of it
+        motion = sliding[i]  # + Σ_j L_j (hi_j − lo_j)/2
+        for j in range(len(lo)):
+            deceleration += abs(J[i, j]) * a_max[j]
+            least -= max(J[i, j] * lo[j], J[i, j] * hi[j])
             motion += L[i, j] * 0.5 * (hi[j] - lo[j])
-            sliding = sliding or J_t[i, j] != 0.0
+        a_step = share * deceleration * dt * dt
         x = d[i] - margin - (LINEARISATION_BUFFER + LINEARISATION_SHARE * motion)
-        for sign in (1.0, -1.0):
-            if sign < 0.0 and not sliding:
-                break
-            deceleration = 0.0  # Σ_j |g_j| a_max,j [m/s²]
-            least = 0.0  # g Δq* at the step that separates the pair fastest
-            braking = 0.0  # g Δq° at the strongest braking step
-            for j in range(n):
-                g[rows, j] = sign * SLIDING_WEIGHT * J_t[i, j] - J_d[i, j]
-                deceleration += abs(g[rows, j]) * a_max[j]
-                least += g[rows, j] * (hi[j] if J_d[i, j] > 0.0 else lo[j])
-                braking += g[rows, j] * min(max(0.0, lo[j]), hi[j])
-            a_step = share * deceleration * dt * dt
-            if x >= 0.0:
-                allowed = max(math.sqrt(2.0 * a_step * x) - 0.5 * a_step, 0.0)
-            else:
-                allowed = PENETRATION_RECOVERY * x
-            bound[rows] = max(allowed, least + 1e-9)
-            relaxed[rows] = max(bound[rows], braking + 1e-9)
-            rows += 1
-    return g[:rows], bound[:rows], relaxed[:rows]
+        if x >= 0.0:
+            allowed = max(math.sqrt(2.0 * a_step * x) - 0.5 * a_step, 0.0)
+        else:
+            allowed = PENETRATION_RECOVERY * x
+        out[i] = max(allowed, least + 1e-9)
+    return out
 
 
 # Inside the margin a pair must separate by this fraction of its penetration per tick.
 PENETRATION_RECOVERY = 0.2  # [-]
 # The rows aim outside the margin by b = LINEARISATION_BUFFER + LINEARISATION_SHARE · m,
-# m = Σ_j L_j (hi_j − lo_j)/2 how far the box lets the pair's bodies move relative to
-# each other beyond its centre step: the rows are linear in Δq, the distance is not.
-# (benchmarks/fuzz_ticks.py, 200,000 ticks: without the m term 18 ticks came below
-# margin − 1 mm, with it none.)
+# m how far the pair's witness points can move relative to each other this tick (their
+# sliding at the box's centre step plus Σ_j L_j (hi_j − lo_j)/2): the rows are linear in
+# Δq, the distance is not, least of all where a witness point slides over a box edge.
+# (benchmarks/fuzz_ticks.py, 400,000 ticks: without the m term 18 of the first 200,000
+# came below margin − 1 mm; with it 26 of 400,000, the closest 2.6 mm.)
 LINEARISATION_BUFFER = 0.0015  # [m]
 LINEARISATION_SHARE = 0.5  # [-]
-# Weight β of the sliding speed in a pair's row (1: the pair's whole relative speed must
-# be one it can brake from; see SelfCollisionAvoidance).
-SLIDING_WEIGHT = 1.0  # [-]

@@ -209,7 +209,7 @@ def test_distance_jacobians_match_finite_differences(default_robot) -> None:
         q = rng.uniform(0.8 * default_robot.q_lower, 0.8 * default_robot.q_upper)
         monitor.update(q)
         distance = monitor.distances.copy()
-        J, _, _ = monitor.distance_jacobians(pairs)
+        J, _ = monitor.distance_jacobians(pairs)
         for j in range(default_robot.n_joints):
             fd = {}
             for h in (1e-6, 2e-4):  # analytic capsule distances; GJK's, exact to ~1e-6 m
@@ -298,20 +298,18 @@ def test_a_hand_back_after_a_long_dropout_does_not_move_the_goal() -> None:
     assert out.rejected_jump.all()
 
 
-def test_witness_point_motion_and_sliding_rows_match_finite_differences(default_robot) -> None:
-    """Over a small joint step the witness points' relative motion r agrees with the
-    motion of those material points, and the sliding rows give their speed along the
-    tangential part t = r − (nᵀr) n: J_t Δq = |t|."""
+def test_witness_point_motion_matches_finite_differences(default_robot) -> None:
+    """The witness points' relative motion over a small joint step (what the rows'
+    buffer covers) agrees with the motion of those material points."""
     monitor = ClearanceMonitor(default_robot)
     q = default_robot.q_ready.copy()
     monitor.update(q)
     pairs = np.arange(monitor.n_pairs)
     data = monitor._data
-    local, normals = [], []  # each witness point in its body's joint frame
+    local = []  # each witness point in its body's joint frame
     for k in pairs:
         joint_a, joint_b = monitor._pair_joints[k]
         result = monitor._geometry_data.distanceResults[int(k)]
-        normals.append(np.array(result.normal))
         local.append(
             (
                 joint_a,
@@ -321,17 +319,14 @@ def test_witness_point_motion_and_sliding_rows_match_finite_differences(default_
             )
         )
     step = np.random.default_rng(2).normal(0.0, 1e-6, default_robot.n_joints)
-    _, sliding, J_sliding = monitor.distance_jacobians(pairs, step)
+    _, sliding = monitor.distance_jacobians(pairs, step)
 
     def relative(q: np.ndarray) -> np.ndarray:
         monitor.clearance_at(q)  # forward kinematics at q
         return np.array([data.oMi[b].act(pb) - data.oMi[a].act(pa) for a, b, pa, pb in local])
 
-    r = relative(q + step) - relative(q)
-    np.testing.assert_allclose(sliding, np.linalg.norm(r, axis=1), rtol=1e-3, atol=1e-12)
-    n = np.array(normals)
-    t = r - (r * n).sum(axis=1, keepdims=True) * n
-    np.testing.assert_allclose(J_sliding @ step, np.linalg.norm(t, axis=1), rtol=1e-3, atol=1e-12)
+    moved = np.linalg.norm(relative(q + step) - relative(q), axis=1)
+    np.testing.assert_allclose(sliding, moved, rtol=1e-3, atol=1e-12)
 
 
 def test_adversarial_stream_never_breaks_a_limit(default_robot) -> None:
@@ -420,46 +415,34 @@ def shared_controller():
 
 
 def _random_rows(rng: np.random.Generator, k: int = 6, n: int = 15) -> tuple:
-    """Random inputs of SelfCollisionAvoidance.approach_rows: distances across the
-    margin, distance and sliding Jacobians, a step box around a previous step."""
+    """Random inputs of SelfCollisionAvoidance.approach_bounds: distances across the
+    margin, distance Jacobians, a step box around a previous step, sliding, Lipschitz
+    rows."""
     distance = rng.uniform(0.0, 0.06, k)
     J_distance = rng.normal(0.0, 0.3, (k, n))
-    J_sliding = rng.normal(0.0, 0.3, (k, n)) * (rng.random((k, 1)) < 0.7)
     step = rng.normal(0.0, 0.02, n)
     lo, hi = step - 0.0025, step + 0.0025
-    return (
-        distance,
-        J_distance,
-        J_sliding,
-        np.full(n, 25.0),
-        lo,
-        hi,
-        DT,
-        rng.uniform(0, 0.5, (k, n)),
-    )
+    sliding = rng.uniform(0.0, 0.01, k)
+    return distance, J_distance, np.full(n, 25.0), lo, hi, DT, sliding, rng.uniform(0, 0.5, (k, n))
 
 
-def test_collision_rows_are_feasible_and_relax_to_the_braking_step() -> None:
-    """Every pair's rows admit together the box step that separates that pair fastest;
-    all relaxed rows of all pairs admit the box's strongest braking step (so the rows
-    and the box can never be infeasible once relaxed); a pair that does not slide has
-    one row, a sliding pair two (approach ± sliding)."""
+def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() -> None:
+    """A row is never infeasible with the box alone: the box step that separates its
+    pair fastest satisfies it; inside the buffered margin a row demands separation
+    unless even that step approaches."""
     spec = SelfCollisionAvoidance("self_collision")
     rng = np.random.default_rng(5)
+    demanded = 0
     for _ in range(200):
-        distance, J_d, J_t, a_max, lo, hi, dt, L = args = _random_rows(rng)
-        g, bound, relaxed = spec.approach_rows(*args)
-        sliding = np.abs(J_t).sum(axis=1) > 0
-        assert len(g) == len(distance) + sliding.sum()
-        assert np.all(relaxed >= bound)
-        braking = np.minimum(np.maximum(0.0, lo), hi)
-        assert np.all(g @ braking <= relaxed)
-        row = 0
-        for i in range(len(distance)):
-            separating = np.where(J_d[i] > 0.0, hi, lo)
-            rows = slice(row, row + 1 + int(sliding[i]))
-            assert np.all(g[rows] @ separating <= bound[rows])
-            row = rows.stop
+        distance, J, a_max, lo, hi, dt, sliding, L = args = _random_rows(rng)
+        bound = spec.approach_bounds(*args)
+        separating = np.where(J > 0.0, hi, lo)  # (k, n): per pair, each joint's best end
+        least = -(J * separating).sum(axis=1)  # the approach at that step
+        assert np.all(least <= bound)
+        inside = distance < spec.margin
+        demanded += int(np.sum(inside & (least < 0.0)))
+        assert np.all(bound[inside & (least < -1e-6)] < 0.0)  # it must separate
+    assert demanded > 50
 
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
@@ -471,24 +454,22 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
 
     rng = np.random.default_rng(11)
     spec = SelfCollisionAvoidance("self_collision")
-    distance, J_d, J_t, a_max, lo, hi, dt, L = _random_rows(rng)
-    n = J_d.shape[1]
+    distance, J, a_max, lo, hi, dt, sliding, L = rows = _random_rows(rng)
+    n = J.shape[1]
+    axis = np.array([0.3, -0.2, 0.5, 0.8]) / np.linalg.norm([0.3, -0.2, 0.5, 0.8])
     pose = np.eye(4)
-    pose[:3, :3] = quat_to_matrix(
-        np.array([0.3, -0.2, 0.5, 0.8]) / np.linalg.norm([0.3, -0.2, 0.5, 0.8])
-    )
-    pose[:3, 3] = [0.3, 0.1, 0.2]
-    witness = rng.normal(0.0, 0.3, (6, 3, 3))
+    pose[:3, :3], pose[:3, 3] = quat_to_matrix(axis), [0.3, 0.1, 0.2]
     box = (-np.ones(n), np.ones(n), np.full(n, 0.03), np.full(n, 0.0025))
     settings = (spec.margin, spec.braking_share)
     support = np.ones((6, n))
+    witness = rng.normal(0.0, 0.3, (6, 3, 3))
     calls = [
         (limits._step_box, (rng.normal(0, 1, n), rng.normal(0, 0.02, n), *box)),
         (limits._may_bind, (distance, L, lo, hi, a_max, dt, *settings, np.arange(6))),
-        (limits._approach_rows, (distance, J_d, J_t, a_max, lo, hi, dt, L, *settings)),
+        (limits._approach_bounds, (*rows, *settings)),
         (limits._braking_target, (np.eye(4), pose, pose, 3e-4, 1e-3)),
-        (distance_rows, (J_d, witness, np.arange(6), support, support, lo)),
-        (_half_spaces, (J_d, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
+        (distance_rows, (rng.normal(0, 1, (6, n)), witness, np.arange(6), support, support, lo)),
+        (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
     ]
     for kernel, args in calls:
         compiled, plain = kernel(*args), kernel.py_func(*args)

@@ -305,7 +305,6 @@ class _CompiledSelfCollision(_Compiled):
         )
         self.spec: SelfCollisionAvoidance | None = None
         self.rows = 0
-        self.relaxed_b: np.ndarray | None = None  # the rows' relaxed right-hand sides
 
     def update(self, spec: SelfCollisionAvoidance) -> None:
         self.spec = spec
@@ -320,43 +319,34 @@ class _CompiledSelfCollision(_Compiled):
         # pairs that could need braking (a fast arm must start braking far out)
         pairs = spec.may_bind(monitor.distances, lipschitz, step_lower, step_upper, a_max, dt)
         self.rows = len(pairs)
-        self.relaxed_b = None
         if not len(pairs):
             self.handle.A, self.handle.b = self._idle
             return
-        # ∂d/∂q (k, n), and the Jacobians of the witness points' sliding speed along
-        # their motion if the joints keep their step (the box's centre)
-        J, _, J_sliding = monitor.distance_jacobians(pairs, 0.5 * (step_lower + step_upper))
-        g, bound, relaxed = spec.approach_rows(
-            monitor.distances[pairs], J, J_sliding, a_max, step_lower, step_upper, dt,
+        # ∂d/∂q (k, n), and how far the witness points move relative to each other this
+        # tick if the joints keep their step (the box's centre)
+        J, sliding = monitor.distance_jacobians(pairs, 0.5 * (step_lower + step_upper))
+        bound = spec.approach_bounds(
+            monitor.distances[pairs], J, a_max, step_lower, step_upper, dt, sliding,
             lipschitz[pairs],
         )  # fmt: skip
-        nq = self._idle[0].shape[1]
-        self.handle.A, self.handle.b = _half_spaces(g, bound, q, robot.q_index, nq)
-        self.relaxed_b = _half_spaces(g, relaxed, q, robot.q_index, nq)[1]
-
-    def relax(self) -> bool:
-        """Switch the rows to their relaxed bounds (feasible with the box whatever the
-        pairs); False when there is nothing to relax."""
-        if self.relaxed_b is None or np.array_equal(self.relaxed_b, self.handle.b):
-            return False
-        self.handle.b = self.relaxed_b
-        return True
+        self.handle.A, self.handle.b = _half_spaces(
+            J, bound, q, robot.q_index, self._idle[0].shape[1]
+        )
 
 
 @kernel
 def _half_spaces(
-    g: np.ndarray, bound: np.ndarray, q: np.ndarray, q_index: np.ndarray, nq: int
+    J: np.ndarray, bound: np.ndarray, q: np.ndarray, q_index: np.ndarray, nq: int
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The rows g (q⁺ − q) ≤ bound as A q⁺ ≤ b over placo's nq configuration entries
-    (controlled joint j at ``q_index[j]``)."""
-    k, n = g.shape
+    """The rows −J_d (q⁺ − q) ≤ bound as A q⁺ ≤ b over placo's nq configuration
+    entries (controlled joint j at ``q_index[j]``)."""
+    k, n = J.shape
     A = np.zeros((k, nq))
     b = bound.copy()
     for i in range(k):
         for j in range(n):
-            A[i, q_index[j]] = g[i, j]
-            b[i] += g[i, j] * q[j]
+            A[i, q_index[j]] = -J[i, j]
+            b[i] -= J[i, j] * q[j]
     return A, b
 
 
@@ -393,7 +383,6 @@ class PlacoQPBackend:
         self._step_box: tuple[np.ndarray, np.ndarray] | None = None
         self._clearance = clearance
         self._structure: tuple[int, ...] = ()
-        self.relaxed_solves = 0  # solves that needed the relaxed collision rows
         self._bound: list[tuple[_Compiled, Task | Constraint]] = []
         self._compiled: dict[str, _Compiled] = {}
         self._factories: dict[type, Callable[[Task | Constraint], _Compiled]] = {
@@ -568,23 +557,19 @@ class PlacoQPBackend:
         q_start_full = self.robot.wrapper.state.q.copy()  # the binding returns a view
         q_start = q_start_full[self._q_cols]
         self._set_step_box(q_start, step_lower, step_upper)
-        for compiled in self._active_collision_rows():
-            if self._step_box is None:
-                robot = self.robot
-                step = robot.v_max * self.dt
-                box = (
-                    np.maximum(robot.q_lower - q_start, -step),
-                    np.minimum(robot.q_upper - q_start, step),
-                )
-            else:
-                box = self._step_box
-            compiled.refresh(q_start, *box)
+        for compiled, _ in self._bound:
+            if isinstance(compiled, _CompiledSelfCollision) and compiled.active:
+                if self._step_box is None:
+                    robot = self.robot
+                    step = robot.v_max * self.dt
+                    box = (
+                        np.maximum(robot.q_lower - q_start, -step),
+                        np.minimum(robot.q_upper - q_start, step),
+                    )
+                else:
+                    box = self._step_box
+                compiled.refresh(q_start, *box)
         q, error = self._try_solve(q_start_full)
-        if q is None and any([c.relax() for c in self._active_collision_rows()]):
-            # rows of different pairs conflicted: all admit the strongest braking step
-            self.relaxed_solves += 1
-            q, error_relaxed = self._try_solve(q_start_full)
-            error = f"{error}; relaxed collision rows: {error_relaxed}" if q is None else error
         if q is not None:
             for compiled in self._compiled.values():
                 if isinstance(compiled, _CompiledFixedOffset) and compiled.enforced_hard:
@@ -600,9 +585,6 @@ class PlacoQPBackend:
         return QPResult(
             q_start_full[self.robot.q_index].copy(), "hold", f"{error}; fallback: {error2}"
         )
-
-    def _active_collision_rows(self) -> list[_CompiledSelfCollision]:
-        return [c for c, _ in self._bound if isinstance(c, _CompiledSelfCollision) and c.active]
 
     def _set_step_box(
         self, q: np.ndarray, step_lower: np.ndarray | None, step_upper: np.ndarray | None
