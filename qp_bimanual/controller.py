@@ -16,12 +16,17 @@ than it can stop at a_max (:class:`~qp_bimanual.tasks.StepBounds`). The QP backe
 enforces that box as hard bounds; the safety stage *verifies* the solver output, counts
 any violation (expected: zero), refuses non-finite output (hold) and enforces the box
 anyway, so a solver bug can never reach the robot. A hold or a failed solve therefore
-decelerates within a_max instead of stopping dead. With self-collision avoidance on, the
-stage also measures the clearance of the command it emits
-(:class:`~qp_bimanual.safety.ClearanceMonitor`: exact, over every checked pair); below
-margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` it falls back to the
-strongest braking step the box allows when that is clearer, and counts the tick if the
-emitted command is still below.
+decelerates within a_max instead of stopping dead.
+
+With self-collision avoidance on, the stage also keeps a second invariant: from every
+emitted state, braking every joint at its limit keeps the robot at least
+margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` clear at every tick until rest.
+It measures the command exactly over every checked pair
+(:class:`~qp_bimanual.safety.ClearanceMonitor`) and checks its braking path; a command
+that fails either is replaced by the braking step from the previous state, whose
+braking path is the previous one less a tick, so the invariant holds by induction
+from a clear start. The QP's linearised collision rows keep that fallback rare; the
+check makes the clearance hold whatever the solver did.
 """
 
 from __future__ import annotations
@@ -78,6 +83,10 @@ class ControllerConfig:
             (:func:`~qp_bimanual.tasks.braking_target`), so that acceleration-limited
             joints do not overshoot; about half of what the bundled robots' joints give
             at the hands near their ready postures.
+        braking_path_check: emit only commands from which braking every joint at its
+            limit stays clear of self-collision until rest, else the braking step
+            (:meth:`~qp_bimanual.safety.ClearanceMonitor.braking_path_clear`); off,
+            only the QP's linearised rows keep pairs apart (for comparison).
     """
 
     dt: float = 0.01  # [s]
@@ -92,6 +101,7 @@ class ControllerConfig:
     backend: str = "qp"
     groove: GrooveConfig = field(default_factory=GrooveConfig)
     tracking_deceleration: tuple[float, float] = (3.0, 10.0)  # [m/s², rad/s²]
+    braking_path_check: bool = True
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
@@ -138,7 +148,7 @@ class LoopStats:
     velocity_violations: int = 0  # joint-ticks, solver output above v_max·dt
     acceleration_violations: int = 0  # joint-ticks, solver output above a_max·dt² change
     non_finite_outputs: int = 0  # ticks whose solver output was not finite (held)
-    clearance_fallbacks: int = 0  # ticks a braking step replaced a command below margin
+    clearance_fallbacks: int = 0  # ticks a braking step replaced a command (see step)
     clearance_violations: int = 0  # ticks emitted below margin − CLEARANCE_TOLERANCE
     min_clearance: float = math.inf  # [m] smallest clearance emitted (exact)
     rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
@@ -207,6 +217,8 @@ class SharedController:
             robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, config.dt
         )
         self.clearance = ClearanceMonitor(robot) if self.self_collision is not None else None
+        self._a_step = robot.a_max * config.dt**2  # [rad] per tick, per tick
+        self._can_brake = False
         self.backend = (
             PlacoQPBackend(robot, config.dt, self.clearance, config.tracking_deceleration)
             if config.backend == "qp"
@@ -227,6 +239,11 @@ class SharedController:
         self.robot.set_q(self.q)
         if self.clearance is not None:
             self.clearance.reset()
+            # at rest the braking path is the posture itself
+            floor = self.self_collision.margin - CLEARANCE_TOLERANCE
+            self._can_brake = (
+                self.config.braking_path_check and self.clearance.clearance_at(self.q) >= floor
+            )
         self.backend.reset()
         self.T_world_ee = self._ee_poses()
         self.retargeter.reset_goals(self.T_world_ee)
@@ -330,16 +347,31 @@ class SharedController:
         stats = self.stats
         clearance = math.inf
         if self.clearance is not None:
-            clearance = self.clearance.update(q_cmd)
+            monitor = self.clearance
+            clearance = monitor.update(q_cmd)
             floor = self.self_collision.margin - CLEARANCE_TOLERANCE
-            if clearance < floor:
+            # Invariant (self._can_brake): braking from the emitted state keeps every
+            # tick at least `floor` clear. A command that keeps it is emitted; otherwise
+            # the braking step is, whose path is the last path less its first tick.
+            safe = clearance >= floor and (
+                not self.config.braking_path_check
+                or monitor.braking_path_clear(q_cmd - q_prev, self._a_step, floor)
+            )
+            if not safe:
                 q_brake = q_prev + np.minimum(np.maximum(0.0, step_lower), step_upper)
-                if self.clearance.clearance_at(q_brake) > clearance:
+                # without the invariant (a start or reset inside the margin, or the
+                # check off): the braking step only if it is clearer
+                if self._can_brake or monitor.clearance_at(q_brake) > clearance:
                     q_cmd = q_brake
                     robot.set_q(q_cmd)
-                    clearance = self.clearance.update(q_cmd)
+                    clearance = monitor.update(q_cmd)
                     stats.clearance_fallbacks += 1
-                stats.clearance_violations += clearance < floor
+                    safe = self._can_brake or (
+                        clearance >= floor
+                        and monitor.braking_path_clear(q_cmd - q_prev, self._a_step, floor)
+                    )
+            self._can_brake = safe and self.config.braking_path_check
+            stats.clearance_violations += clearance < floor
             stats.min_clearance = min(stats.min_clearance, clearance)
         self.q = q_cmd
         self.dq_step = q_cmd - q_prev

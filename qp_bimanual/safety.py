@@ -55,6 +55,12 @@ class ClearanceMonitor:
         self._collision = collision = robot.wrapper.collision_model
         self._data = pin.Data(model)
         self._geometry_data = pin.GeometryData(collision)
+        # the braking-path check's own data, so that it leaves the last update's
+        # kinematics and distance results (the next tick's collision rows) untouched
+        self._path_data = pin.Data(model)
+        self._path_geometry_data = pin.GeometryData(collision)
+        self._path_results = list(self._path_geometry_data.distanceResults)
+        self._q_min, self._q_max = robot.q_lower, robot.q_upper
         # each pair's coal DistanceResult, refilled in place by every computeDistances
         # (a held element reads in ~0.2 µs; indexing the vector again costs ~0.6 µs)
         self._results = list(self._geometry_data.distanceResults)
@@ -177,6 +183,51 @@ class ClearanceMonitor:
         self._compute_all(q)
         return np.array([r.min_distance for r in self._results])
 
+    def braking_path_clear(self, step: np.ndarray, a_step: np.ndarray, floor: float) -> bool:
+        """Whether the robot, braking every joint at its limit from the last update's
+        configuration after the step ``step`` [rad], is at least ``floor`` [m] clear of
+        self-collision at every tick until it is at rest.
+
+        The path's ticks q_1 … q_K are :func:`braking_path` (``a_step`` = a_max·dt²
+        [rad]). Each pair is certified at each tick from the configuration q_e at
+        which it was last measured exactly (first the update's own) by its Lipschitz
+        bound,
+
+            d_ab(q_k) ≥ d_ab(q_e) − Σ_j c_ab,j |q_k,j − q_e,j|,
+
+        and a pair whose bound falls below ``floor`` is measured exactly at that tick
+        (geometry placements ~2 µs, then ~1.6 µs a pair, on the check's own data),
+        which becomes its q_e. So the answer is exact: ``True`` iff every tick of the
+        path is at least ``floor`` clear. Far from contact or at rest nothing is
+        measured.
+        """
+        if not self._pairs or self._q is None:
+            return True
+        pin, model, collision = self.pin, self._model, self._collision
+        data, geometry_data = self._path_data, self._path_geometry_data
+        q = self._q
+        path = braking_path(q, step, a_step, self._q_min, self._q_max)
+        if not len(path):
+            return True  # at rest: the update's own minimum is the answer
+        distances = self.distances.copy()
+        measured_at = np.full(len(distances), -1)  # each pair's q_e: −1 q, else a tick
+        q_full = self._q_full_template.copy()
+        k = 0
+        while True:
+            k, failing = first_uncertified(
+                distances, measured_at, q, self.coefficients, path, k, floor
+            )
+            if k == len(path):
+                return True
+            q_full[self._q_cols] = path[k]
+            pin.updateGeometryPlacements(model, data, collision, geometry_data, q_full)
+            for pair in np.flatnonzero(failing).tolist():
+                distance = pin.computeDistance(collision, geometry_data, pair).min_distance
+                if distance < floor:
+                    return False
+                distances[pair], measured_at[pair] = distance, k
+            k += 1
+
     def distance_jacobians(
         self, pairs: np.ndarray, step: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -206,6 +257,70 @@ class ClearanceMonitor:
 
 
 _NO_STEP = np.zeros(0)
+
+
+@kernel
+def braking_path(
+    q: np.ndarray, step: np.ndarray, a_step: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
+) -> np.ndarray:
+    """The configurations (K, n) of the ticks after ``q`` while every joint, whose last
+    step was ``step`` [rad], brakes at its limit ``a_step`` = a_max·dt² [rad]:
+
+        Δq_{k+1} = sign(Δq_k) · max(|Δq_k| − a_step, 0),   q_{k+1} = q_k + Δq_{k+1},
+
+    until every joint is at rest (K = max_j ⌈|Δq_j| / a_step_j⌉). Inside
+    :class:`~qp_bimanual.tasks.StepBounds`' box this is the step nearest zero, the
+    controller's braking step, so the path after one braking step is this path less its
+    first tick.
+    """
+    n = len(q)
+    ticks = 0
+    for j in range(n):
+        if a_step[j] > 0.0:
+            ticks = max(ticks, int(math.ceil(abs(step[j]) / a_step[j] - 1e-9)))
+    ticks = min(ticks, 100_000)  # a_max ≥ 1e-3 rad/s² at 100 Hz: never reached
+    path = np.empty((ticks, n))
+    q_k, step_k = q.copy(), step.copy()
+    for k in range(ticks):
+        for j in range(n):
+            speed = abs(step_k[j]) - a_step[j]
+            step_k[j] = math.copysign(speed, step_k[j]) if speed > 0.0 else 0.0
+            q_k[j] = min(max(q_k[j] + step_k[j], q_min[j]), q_max[j])
+            path[k, j] = q_k[j]
+    return path
+
+
+@kernel
+def first_uncertified(
+    distances: np.ndarray,
+    measured_at: np.ndarray,
+    q: np.ndarray,
+    lipschitz: np.ndarray,
+    path: np.ndarray,
+    start: int,
+    floor: float,
+) -> tuple[int, np.ndarray]:
+    """The first tick k ≥ ``start`` of ``path`` (K, n) at which some pair's Lipschitz
+    bound d_ab − Σ_j c_ab,j |path_k,j − q_e,j| falls below ``floor`` [m], and which
+    pairs' bounds do there (K and none if no tick fails). Pair ab's ``distances`` entry
+    was measured at q_e = ``q`` where ``measured_at`` is −1, else at that tick of
+    ``path``."""
+    n_pairs, n = lipschitz.shape
+    failing = np.zeros(n_pairs, dtype=np.bool_)
+    for k in range(start, len(path)):
+        any_failing = False
+        for p in range(n_pairs):
+            origin = q if measured_at[p] < 0 else path[measured_at[p]]
+            bound = distances[p]
+            for j in range(n):
+                c = lipschitz[p, j]
+                if c != 0.0:
+                    bound -= c * abs(path[k, j] - origin[j])
+            failing[p] = bound < floor
+            any_failing = any_failing or failing[p]
+        if any_failing:
+            return k, failing
+    return len(path), failing
 
 
 @kernel

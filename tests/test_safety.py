@@ -247,6 +247,80 @@ def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
     assert lowest < margin + 0.01, lowest  # the carry did press the bodies together
 
 
+def test_braking_path_is_the_braking_step_repeated(default_robot) -> None:
+    """braking_path's ticks are the controller's braking step (the step box's point
+    nearest zero) taken again and again from a moving state, ending at rest."""
+    from qp_bimanual.safety import braking_path
+
+    robot = default_robot
+    box = StepBounds(robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, DT)
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        q = rng.uniform(0.5 * robot.q_lower, 0.5 * robot.q_upper)
+        step = rng.uniform(-1.0, 1.0, robot.n_joints) * box.v_step
+        path = braking_path(q, step, box.a_step, robot.q_lower, robot.q_upper)
+        reference = []
+        while step.any():
+            lo, hi = box(q, step)
+            step = np.minimum(np.maximum(0.0, lo), hi)
+            q = q + step
+            reference.append(q)
+        assert len(path) == len(reference) > 5
+        np.testing.assert_allclose(path, np.array(reference), atol=1e-12)
+
+
+def test_braking_path_check_is_exact_at_every_tick(default_robot) -> None:
+    """braking_path_clear certifies ticks with the Lipschitz bounds and measures the
+    rest, and its answer equals measuring every tick of the path exactly (floors set
+    around each path's true minimum, so both answers come up often)."""
+    from qp_bimanual.safety import braking_path
+
+    robot = default_robot
+    monitor, exact = ClearanceMonitor(robot), ClearanceMonitor(robot)
+    box = StepBounds(robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, DT)
+    rng = np.random.default_rng(8)
+    answers = []
+    for _ in range(40):
+        q = rng.uniform(0.7 * robot.q_lower, 0.7 * robot.q_upper)
+        step = rng.uniform(-1.0, 1.0, robot.n_joints) * box.v_step
+        path = braking_path(q, step, box.a_step, robot.q_lower, robot.q_upper)
+        lowest = min(exact.clearance_at(p) for p in path)
+        # (the check is asked only of configurations that are clear themselves)
+        floor = min(lowest + rng.uniform(-0.02, 0.02), monitor.update(q))
+        answer = monitor.braking_path_clear(step, box.a_step, floor)
+        assert answer == (lowest >= floor), (lowest, floor)
+        answers.append(answer)
+    assert 10 <= sum(answers) <= len(answers) - 10, answers
+
+
+def test_the_braking_path_check_alone_keeps_the_clearance(default_robot) -> None:
+    """With the QP's collision rows removed, hands swept through each other at speed
+    drive the arms into each other, unless the braking-path check is on: then no tick
+    comes below margin − tolerance, by the check alone (the negative control shows the
+    motion would collide)."""
+    lowest = {}
+    for check in (False, True):
+        controller = SharedController(default_robot, ControllerConfig(braking_path_check=check))
+        task_set = controller.policy._task_set  # the rows out: only the check is left
+        task_set.constraints = [
+            c for c in task_set.constraints if not isinstance(c, SelfCollisionAvoidance)
+        ]
+        exact = ClearanceMonitor(default_robot)
+        lowest[check] = math.inf
+        for k in range(400):
+            hands = REST_HANDS.copy()
+            sweep = 0.3 * math.sin(2 * math.pi * k * DT / 2.0)  # [m] each hand, ±0.3 m
+            hands[Side.LEFT, 1] -= sweep + 0.2
+            hands[Side.RIGHT, 1] += sweep + 0.2
+            command = controller.step(hand_frame(k * DT, hands))
+            lowest[check] = min(lowest[check], exact.clearance_at(command.q))
+        if check:
+            assert controller.stats.clearance_fallbacks > 0
+    floor = controller.self_collision.margin - CLEARANCE_TOLERANCE
+    assert lowest[False] < floor - 0.005, lowest  # collides without the check
+    assert lowest[True] >= floor, lowest
+
+
 def test_a_frame_claiming_nan_is_valid_neither_raises_nor_freezes(default_robot) -> None:
     """A HandFrame built with valid=True but NaN or 1e308 values is treated as invalid:
     no exception, finite commands, the goal holds, and tracking resumes afterwards."""
@@ -449,7 +523,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     """Each numba kernel on the tick's path gives what its plain-Python source gives (the
     source is what QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
     from qp_bimanual.backends.qp import _half_spaces
-    from qp_bimanual.safety import distance_rows
+    from qp_bimanual.safety import braking_path, distance_rows, first_uncertified
     from qp_bimanual.tasks import limits
 
     rng = np.random.default_rng(11)
@@ -470,6 +544,19 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
         (limits._braking_target, (np.eye(4), pose, pose, 3e-4, 1e-3)),
         (distance_rows, (rng.normal(0, 1, (6, n)), witness, np.arange(6), support, support, lo)),
         (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
+        (braking_path, (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), box[3], box[0], box[1])),
+        (
+            first_uncertified,
+            (
+                distance,
+                np.array([-1, 0, 2, -1, 1, 0]),
+                lo,
+                np.abs(J),
+                rng.normal(0, 0.1, (9, n)),
+                1,
+                0.01,
+            ),
+        ),
     ]
     for kernel, args in calls:
         compiled, plain = kernel(*args), kernel.py_func(*args)
