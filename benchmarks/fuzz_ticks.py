@@ -86,6 +86,17 @@ class _Reach:
         return bool(position.max() <= RECOVERED_POSITION and angle.max() <= RECOVERED_ANGLE)
 
 
+def _errors(command) -> dict:
+    """Tracking errors of a command, for the diagnosis lists: [mm], [deg], [rad/s]."""
+    d = command.diagnostics
+    return {
+        "position_mm": [round(1e3 * e, 1) for e in d.position_error_m.tolist()],
+        "angle_deg": [round(math.degrees(e), 1) for e in d.orientation_error_rad.tolist()],
+        "max_speed_rad_s": round(float(np.abs(command.dq).max()), 2),
+        "mode": d.mode,
+    }
+
+
 def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     """One job: ``ticks`` adversarial ticks with seed ``seed``; returns the counters."""
     from qp_bimanual.classifier import ActionClassifier
@@ -121,6 +132,8 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     recovery_ticks: list[int] = []
     min_clearance = math.inf
     violations: list[dict] = []  # the first clearance violations, for diagnosis
+    late: list[dict] = []  # the first late recoveries, for diagnosis
+    late_detail: dict = {}
     q_prev, step_prev = controller.q.copy(), np.zeros(robot.n_joints)
     waiting: tuple[str, int] | None = None  # burst kind, ticks since it ended
     deadline = int(round(RECOVERY_TIME / dt))  # [ticks]
@@ -179,6 +192,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             bursts[last_burst] = bursts.get(last_burst, 0) + 1
             waiting = (last_burst, 0)
             out_of_reach = None
+            late_detail = {"burst_end_tick": k, "error_at_end": _errors(command)}
         if waiting is not None:
             kind, waited = waiting
             d = command.diagnostics
@@ -190,23 +204,26 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             )
             if not tracking and waited > deadline and out_of_reach is None:
                 out_of_reach = not reach.reachable(q, command.T_world_goal)
+                late_detail["error_at_deadline"] = _errors(command)
             if tracking:
-                late = waited > deadline
-                verdict = "not_recovered" if late else "recovered"
-                if late and out_of_reach is True:
+                overdue = waited > deadline
+                verdict = "not_recovered" if overdue else "recovered"
+                if overdue and out_of_reach is True:
                     verdict = "out_of_reach"
                 counts[verdict] += 1
                 recovery_ticks.append(waited)
                 if verdict == "not_recovered":
                     failed_recoveries[kind] = failed_recoveries.get(kind, 0) + 1
+                    if len(late) < 20:
+                        late.append(dict(late_detail, burst=kind, recovered_tick=k))
                 waiting = None
             elif d.mode is None and not d.invalid_hands.any():
                 waiting = (kind, waited + 1)
     wall = time.perf_counter() - t0
     if waiting is not None:  # the run ended while waiting: judge what there was
-        late = waiting[1] > deadline
+        overdue = waiting[1] > deadline
         counts[
-            "recovered" if not late else "out_of_reach" if out_of_reach else "not_recovered"
+            "recovered" if not overdue else "out_of_reach" if out_of_reach else "not_recovered"
         ] += 1
     stats = controller.stats
     return {
@@ -217,6 +234,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "failed_recoveries_by_kind": failed_recoveries,
         "recovery_ticks": recovery_ticks,
         "first_clearance_violations": violations,
+        "first_late_recoveries": late,
         "controller": {
             "qp_failures": stats.qp_failures,
             "holds": stats.holds,
@@ -236,7 +254,7 @@ def _merge(results: list[dict]) -> dict:
     for key, value in results[0].items():
         if key in ("seed", "recovery_ticks"):
             continue
-        if key == "first_clearance_violations":
+        if key in ("first_clearance_violations", "first_late_recoveries"):
             total[key] = [dict(v, seed=r["seed"]) for r in results for v in r[key]]
             continue
         if isinstance(value, dict):

@@ -36,6 +36,9 @@ from qp_bimanual.robot.loader import LoadedRobot
 # The QP meets its linearised rows with a buffer for the linearisation error; below
 # margin − tolerance a command is a clearance violation and the controller falls back.
 CLEARANCE_TOLERANCE = 1e-3  # [m]
+# Below this distance the witness points nearly coincide and their difference no longer
+# gives the normal: coal's own normal is used.
+CONTACT_DISTANCE = 1e-6  # [m]
 
 
 class ClearanceMonitor:
@@ -239,16 +242,21 @@ class ClearanceMonitor:
         if self._jacobians_at is None:
             self.pin.computeJointJacobians(self._model, self._data, self._q_full)
             self._jacobians_at = self._q_full
-        witness = np.array(
-            [
-                (r.normal, r.getNearestPoint1(), r.getNearestPoint2())
-                for r in map(results.__getitem__, pairs.tolist())
-            ]
-        ).reshape(len(pairs), 3, 3)  # normal, point on a, point on b
+        pairs = np.asarray(pairs, dtype=np.int64)
+        points: list[np.ndarray] = []  # p₁ on a, p₂ on b per pair (~1 µs an accessor)
+        for r in map(results.__getitem__, pairs.tolist()):
+            points += (r.getNearestPoint1(), r.getNearestPoint2())
+        distances = self.distances[pairs]
+        # apart, the normal is (p₂ − p₁)/|p₂ − p₁|; in contact, coal's own
+        normals = np.zeros((len(pairs), 3))
+        for i in np.flatnonzero(distances < CONTACT_DISTANCE).tolist():
+            normals[i] = results[pairs[i]].normal
         grad, sliding = distance_rows(
             self._data.J[:, self._v_cols],
-            witness,
-            np.asarray(pairs, dtype=np.int64),
+            np.concatenate(points).reshape(len(pairs), 2, 3) if points else np.zeros((0, 2, 3)),
+            distances,
+            normals,
+            pairs,
             self._support_a,
             self._support_b,
             _NO_STEP if step is None else np.asarray(step, dtype=float),
@@ -326,7 +334,9 @@ def first_uncertified(
 @kernel
 def distance_rows(
     J: np.ndarray,
-    witness: np.ndarray,
+    points: np.ndarray,
+    distances: np.ndarray,
+    normals: np.ndarray,
     pairs: np.ndarray,
     support_a: np.ndarray,
     support_b: np.ndarray,
@@ -335,10 +345,11 @@ def distance_rows(
     """Distance Jacobians (k, n) of ``pairs`` and their witness points' relative motion
     (k,) [m] over ``step`` (n,) [rad] (zeros when ``step`` is empty).
 
-    With witness points p₁ on body a, p₂ on body b and unit normal n from p₁ to p₂
-    (``witness`` (k, 3, 3): n, p₁, p₂), ḋ = nᵀ(v_p₂ − v_p₁). In pinocchio's world-frame
-    joint Jacobians ``J`` (6, n) (a body's spatial velocity [v; ω] taken at the world
-    origin), a point p of body i moves with v_p = v_i + ω_i × p, so
+    With witness points p₁ on body a, p₂ on body b (``points`` (k, 2, 3)) and unit
+    normal n from p₁ to p₂ (``normals`` (k, 3) where ``distances`` is below
+    :data:`CONTACT_DISTANCE`, else (p₂ − p₁)/|p₂ − p₁|), ḋ = nᵀ(v_p₂ − v_p₁). In
+    pinocchio's world-frame joint Jacobians ``J`` (6, n) (a body's spatial velocity
+    [v; ω] taken at the world origin), a point p of body i moves with v_p = v_i + ω_i × p, so
     nᵀ v_p = [n; p × n]ᵀ J S_i q̇, S_i (``support_a``/``support_b`` (P, n), 0/1) the
     joints that move body i.
     """
@@ -347,14 +358,21 @@ def distance_rows(
     sliding = np.zeros(k)
     with_step = len(step) == n
     for i in range(k):
-        nx, ny, nz = witness[i, 0, 0], witness[i, 0, 1], witness[i, 0, 2]
+        if distances[i] < CONTACT_DISTANCE:
+            nx, ny, nz = normals[i, 0], normals[i, 1], normals[i, 2]
+        else:
+            nx = points[i, 1, 0] - points[i, 0, 0]
+            ny = points[i, 1, 1] - points[i, 0, 1]
+            nz = points[i, 1, 2] - points[i, 0, 2]
+            norm = math.sqrt(nx * nx + ny * ny + nz * nz)
+            nx, ny, nz = nx / norm, ny / norm, nz / norm
         rx = ry = rz = 0.0  # v_p₂ − v_p₁
         for side in range(2):
             if side == 0:
                 sign, S = -1.0, support_a[pairs[i]]
             else:
                 sign, S = 1.0, support_b[pairs[i]]
-            px, py, pz = witness[i, 1 + side, 0], witness[i, 1 + side, 1], witness[i, 1 + side, 2]
+            px, py, pz = points[i, side, 0], points[i, side, 1], points[i, side, 2]
             mx, my, mz = py * nz - pz * ny, pz * nx - px * nz, px * ny - py * nx  # p × n
             vx = vy = vz = wx = wy = wz = 0.0  # the body's [v; ω] over the step
             for j in range(n):

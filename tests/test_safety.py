@@ -536,13 +536,16 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     box = (-np.ones(n), np.ones(n), np.full(n, 0.03), np.full(n, 0.0025))
     settings = (spec.margin, spec.braking_share)
     support = np.ones((6, n))
-    witness = rng.normal(0.0, 0.3, (6, 3, 3))
+    gaps = np.array([0.1, 0.0, 0.02, 1e-8, 0.3, 0.05])  # [m] two pairs in contact
+    normals = rng.normal(0.0, 1.0, (6, 3))
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    witness = (rng.normal(0.0, 0.3, (6, 2, 3)), gaps, normals)
     calls = [
         (limits._step_box, (rng.normal(0, 1, n), rng.normal(0, 0.02, n), *box)),
         (limits._may_bind, (distance, L, lo, hi, a_max, dt, *settings, np.arange(6))),
         (limits._approach_bounds, (*rows, *settings)),
         (limits._braking_target, (np.eye(4), pose, pose, 3e-4, 1e-3)),
-        (distance_rows, (rng.normal(0, 1, (6, n)), witness, np.arange(6), support, support, lo)),
+        (distance_rows, (rng.normal(0, 1, (6, n)), *witness, np.arange(6), support, support, lo)),
         (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
         (braking_path, (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), box[3], box[0], box[1])),
         (
