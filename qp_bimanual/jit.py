@@ -1,9 +1,9 @@
 """Compiled kernels for the tick's small-array arithmetic (numba, loaded on first use).
 
-Per tick the self-collision rows work on a handful of pairs and ~15 joints. In NumPy
-each of the ~40 vector operations that takes costs 1–5 µs of call overhead, whatever
-the array size, so the rows cost a few hundred µs; the same loops compiled cost a few µs
-a call. A kernel is written as plain Python loops over NumPy arrays (floats, ints,
+Per tick the self-collision rows and the safety stage's checks work on a handful of
+pairs and ~15 joints, the LSTM step on a few small matrices. In NumPy each of the
+dozens of vector operations that takes costs 1–5 µs of call overhead, whatever the array
+size, so they cost a few hundred µs; the same loops compiled cost a few µs a call. A kernel is written as plain Python loops over NumPy arrays (floats, ints,
 bools; no ``None``), so that it reads as the math it states and runs uncompiled too.
 
 ``@kernel`` compiles on the first call (numba ``njit``, cached on disk next to the
@@ -35,6 +35,6 @@ class kernel:
         if os.environ.get("QP_BIMANUAL_NO_JIT") == "1":
             self._call = self.py_func
         else:
-            numba = require("numba", "the compiled kernels of the self-collision rows")
+            numba = require("numba", "the compiled kernels of the control tick")
             self._call = numba.njit(cache=True, nogil=True)(self.py_func)
         return self._call(*args)

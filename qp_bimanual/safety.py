@@ -209,9 +209,9 @@ class ClearanceMonitor:
         pin, model, collision = self.pin, self._model, self._collision
         data, geometry_data = self._path_data, self._path_geometry_data
         q = self._q
+        if certified_to_rest(self.distances, self.coefficients, step, a_step, floor):
+            return True  # the common case, far from contact: no path needed
         path = braking_path(q, step, a_step, self._q_min, self._q_max)
-        if not len(path):
-            return True  # at rest: the update's own minimum is the answer
         distances = self.distances.copy()
         measured_at = np.full(len(distances), -1)  # each pair's q_e: −1 q, else a tick
         q_full = self._q_full_template.copy()
@@ -296,6 +296,35 @@ def braking_path(
             q_k[j] = min(max(q_k[j] + step_k[j], q_min[j]), q_max[j])
             path[k, j] = q_k[j]
     return path
+
+
+@kernel
+def certified_to_rest(
+    distances: np.ndarray,
+    lipschitz: np.ndarray,
+    step: np.ndarray,
+    a_step: np.ndarray,
+    floor: float,
+) -> bool:
+    """Whether the Lipschitz bounds alone certify the whole :func:`braking_path` from a
+    configuration with pair ``distances`` [m]: braking, joint j moves monotonically by
+    at most D_j = Σ_k max(|Δq_j| − k·a_step_j, 0), so every tick is at least
+    min_ab (d_ab − Σ_j c_ab,j D_j) clear."""
+    n_pairs, n = lipschitz.shape
+    travel = np.empty(n)
+    for j in range(n):
+        speed, total = abs(step[j]), 0.0
+        while speed > 0.0 and a_step[j] > 0.0:
+            speed -= a_step[j]
+            total += max(speed, 0.0)
+        travel[j] = total
+    for p in range(n_pairs):
+        bound = distances[p]
+        for j in range(n):
+            bound -= lipschitz[p, j] * travel[j]
+        if bound < floor:
+            return False
+    return True
 
 
 @kernel

@@ -249,8 +249,9 @@ def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
 
 def test_braking_path_is_the_braking_step_repeated(default_robot) -> None:
     """braking_path's ticks are the controller's braking step (the step box's point
-    nearest zero) taken again and again from a moving state, ending at rest."""
-    from qp_bimanual.safety import braking_path
+    nearest zero) taken again and again from a moving state, ending at rest; and
+    certified_to_rest bounds each joint's travel by exactly the path's."""
+    from qp_bimanual.safety import braking_path, certified_to_rest
 
     robot = default_robot
     box = StepBounds(robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, DT)
@@ -259,6 +260,7 @@ def test_braking_path_is_the_braking_step_repeated(default_robot) -> None:
         q = rng.uniform(0.5 * robot.q_lower, 0.5 * robot.q_upper)
         step = rng.uniform(-1.0, 1.0, robot.n_joints) * box.v_step
         path = braking_path(q, step, box.a_step, robot.q_lower, robot.q_upper)
+        q0, step0 = q.copy(), step.copy()
         reference = []
         while step.any():
             lo, hi = box(q, step)
@@ -267,6 +269,14 @@ def test_braking_path_is_the_braking_step_repeated(default_robot) -> None:
             reference.append(q)
         assert len(path) == len(reference) > 5
         np.testing.assert_allclose(path, np.array(reference), atol=1e-12)
+        # certified_to_rest's travel per joint is the path's: one unit "pair" per joint
+        travel = np.abs(path[-1] - q0)
+        unit = np.eye(robot.n_joints)
+        assert certified_to_rest(travel + 0.01 + 1e-12, unit, step0, box.a_step, 0.01)
+        for j in np.flatnonzero(travel > 1e-6):
+            short = travel + 0.01 + 1e-12
+            short[j] -= 1e-9
+            assert not certified_to_rest(short, unit, step0, box.a_step, 0.01)
 
 
 def test_braking_path_check_is_exact_at_every_tick(default_robot) -> None:
@@ -520,14 +530,23 @@ def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() ->
 
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
-    """Each numba kernel on the tick's path gives what its plain-Python source gives (the
-    source is what QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
+    """Each numba kernel on the tick's path (the safety layer's and the LSTM step) gives
+    what its plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs
+    and what the docstrings state)."""
     from qp_bimanual.backends.qp import _half_spaces
-    from qp_bimanual.safety import braking_path, distance_rows, first_uncertified
+    from qp_bimanual.classifier.lstm import _lstm_step
+    from qp_bimanual.safety import (
+        braking_path,
+        certified_to_rest,
+        distance_rows,
+        first_uncertified,
+    )
     from qp_bimanual.tasks import limits
 
     rng = np.random.default_rng(11)
     spec = SelfCollisionAvoidance("self_collision")
+    lstm_shapes = ((20, 6), (20, 5), (20,), (4, 5), (4,))  # W_ih, W_hh, b, W_out, b_out
+    lstm_state = (rng.normal(0, 1, 6), rng.normal(0, 1, 5), rng.normal(0, 1, 5))  # x, h, c
     distance, J, a_max, lo, hi, dt, sliding, L = rows = _random_rows(rng)
     n = J.shape[1]
     axis = np.array([0.3, -0.2, 0.5, 0.8]) / np.linalg.norm([0.3, -0.2, 0.5, 0.8])
@@ -548,6 +567,8 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
         (distance_rows, (rng.normal(0, 1, (6, n)), *witness, np.arange(6), support, support, lo)),
         (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
         (braking_path, (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), box[3], box[0], box[1])),
+        (certified_to_rest, (distance, np.abs(J), lo, box[3][:n], 0.01)),
+        (_lstm_step, (*(rng.normal(0, 0.5, s) for s in lstm_shapes), *lstm_state)),
         (
             first_uncertified,
             (
