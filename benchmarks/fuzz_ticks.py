@@ -79,7 +79,10 @@ class _Reach:
         for task, T in zip(self.tasks, T_world_goal):
             task.T_world_frame = T
         for _ in range(self.ITERATIONS):
-            self.solver.solve(True)
+            try:
+                self.solver.solve(True)
+            except RuntimeError:  # placo's hard collision rows infeasible from q
+                return True  # unproven: the late recovery counts against the controller
             robot.wrapper.update_kinematics()
         T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
         position, angle = _pose_errors(T_ee, T_world_goal)
