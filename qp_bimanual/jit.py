@@ -3,8 +3,9 @@
 Per tick the self-collision rows and the safety stage's checks work on a handful of
 pairs and ~15 joints, the LSTM step on a few small matrices. In NumPy each of the
 dozens of vector operations that takes costs 1–5 µs of call overhead, whatever the array
-size, so they cost a few hundred µs; the same loops compiled cost a few µs a call. A kernel is written as plain Python loops over NumPy arrays (floats, ints,
-bools; no ``None``), so that it reads as the math it states and runs uncompiled too.
+size, so they cost a few hundred µs; the same loops compiled cost a few µs a call.
+A kernel is written as plain Python loops over NumPy arrays (floats, ints, bools; no
+``None``), so that it reads as the math it states and runs uncompiled too.
 
 ``@kernel`` compiles on the first call (numba ``njit``, cached on disk next to the
 source, so only the first process after an install pays the ~1 s per kernel).
