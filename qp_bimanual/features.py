@@ -31,6 +31,7 @@ from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import quat_angle_between, quat_conjugate, quat_exp, quat_log
 from qp_bimanual.geometry import quat_multiply as _qmul
 from qp_bimanual.hands import HandFrame, Side
+from qp_bimanual.jit import kernel
 
 FEATURE_NAMES: tuple[str, ...] = (
     "hand_distance",
@@ -313,107 +314,134 @@ class InvariantFeatureStream(_SampleStream):
     """
 
     def __init__(self, config: FeatureConfig | None = None) -> None:
-        self.config = config or FeatureConfig(feature_set="invariant")
+        self.config = c = config or FeatureConfig(feature_set="invariant")
         self._d = int(self.config.dominant_side)
-        self._o = 1 - self._d
+        self._settings = np.array(
+            [c.filter_time, c.slow_filter_time, c.scale_time, c.prior_time, c.distance_time]
+            + [c.floor]
+        )
         self.reset()
 
     def reset(self) -> None:
-        n = len(INVARIANT_FEATURE_NAMES)
-        self._row = np.zeros(n)
-        self._prev: tuple[float, list, list] | None = None  # t, p (2×3), q (2×4)
-        self._t_first = 0.0
-        zero = [0.0, 0.0, 0.0]
+        c = self.config
+        self._row = np.zeros(len(INVARIANT_FEATURE_NAMES))
+        # started (0/1), t of the last sample, t of the first, D_long, D_short, S_v, S_ω
+        self._state = np.array([0.0, 0.0, 0.0, 0.0, 0.0, c.prior_speed, c.prior_angular_speed])
+        self._p_prev, self._q_prev = np.zeros((2, 3)), np.zeros((2, 4))  # the last sample
         # per hand: fast stage 1, fast (u), slow stage 1, slow (U), angular 1, angular (w)
-        self._filters = [[list(zero) for _ in range(6)] for _ in range(2)]
-        self._d_long = self._d_short = 0.0
-        self._s_v = self.config.prior_speed
-        self._s_w = self.config.prior_angular_speed
+        self._filters = np.zeros((2, 6, 3))
 
     def update_arrays(self, t: float, position: np.ndarray, quaternion: np.ndarray) -> np.ndarray:
         """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
         (2, 4) unit quaternions."""
-        c = self.config
-        p = position.tolist()
-        q = quaternion.tolist()
-        d, o = self._d, self._o
-        distance = max(math.dist(p[d], p[o]), 1e-9)
-        prev = self._prev
-        if prev is None:
-            self._t_first = t
-            self._d_long = self._d_short = distance
-            self._prev = (t, p, q)
-            self._row = self._rows(distance, p)
-            return self._row.copy()
-        t0, p0, q0 = prev
-        dt = t - t0
-        if not dt > 0.0:
-            return self._row.copy()
-        self._prev = (t, p, q)
-        a_fast = 1.0 - math.exp(-dt / c.filter_time)
-        a_slow = 1.0 - math.exp(-dt / c.slow_filter_time)
-        for side in (d, o):
-            f = self._filters[side]
-            v = [(b - a) / dt for a, b in zip(p0[side], p[side])]
-            w = [x / dt for x in _world_rotvec(q0[side], q[side])]
-            for stage, (x, a) in enumerate(((v, a_fast), (v, a_slow), (w, a_fast))):
-                s1, s2 = f[2 * stage], f[2 * stage + 1]
-                for i in range(3):
-                    s1[i] += a * (x[i] - s1[i])
-                    s2[i] += a * (s1[i] - s2[i])
-        elapsed = t - self._t_first
-        a_scale = min(1.0, dt / min(c.scale_time, c.prior_time + elapsed))
-        a_short = min(1.0, dt / min(c.distance_time, dt + elapsed))
-        self._d_long += a_scale * (distance - self._d_long)
-        self._d_short += a_short * (distance - self._d_short)
-        fd, fo = self._filters[d], self._filters[o]
-        self._s_v += a_scale * (max(_norm(fd[1]), _norm(fo[1])) - self._s_v)
-        self._s_w += a_scale * (max(_norm(fd[5]), _norm(fo[5])) - self._s_w)
-        self._row = self._rows(distance, p)
+        _invariant_step(
+            float(t),
+            np.asarray(position, dtype=float),
+            np.asarray(quaternion, dtype=float),
+            self._d,
+            self._settings,
+            self._state,
+            self._p_prev,
+            self._q_prev,
+            self._filters,
+            self._row,
+        )
         return self._row.copy()
 
-    def _rows(self, distance: float, p: list) -> np.ndarray:
-        kappa = self.config.floor
-        d, o = self._d, self._o
-        fd, fo = self._filters[d], self._filters[o]
-        s_v = max(self._s_v, 1e-6)
-        s_w = max(self._s_w, 1e-6)
-        u_d, u_o, w_d, w_o = fd[1], fo[1], fd[5], fo[5]
-        su_d, su_o = _norm(u_d), _norm(u_o)
-        sU_d, sU_o = _norm(fd[3]), _norm(fo[3])
-        sw_d, sw_o = _norm(w_d), _norm(w_o)
-        e = [(a - b) / distance for a, b in zip(p[d], p[o])]
-        rel = [a - b for a, b in zip(u_d, u_o)]
-        speed_sum = su_d + su_o + kappa * s_v
-        return np.array(
-            [
-                math.log(distance / self._d_long),
-                math.log(distance / self._d_short),
-                sum(a * b for a, b in zip(e, rel)) / speed_sum,
-                math.log(su_d / s_v + kappa),
-                math.log(su_o / s_v + kappa),
-                math.log(sU_d / s_v + kappa),
-                math.log(sU_o / s_v + kappa),
-                (sU_d - sU_o) / (sU_d + sU_o + kappa * s_v),
-                _norm(rel) / speed_sum,
-                math.log(sw_d / s_w + kappa),
-                math.log(sw_o / s_w + kappa),
-                math.dist(w_d, w_o) / (sw_d + sw_o + kappa * s_w),
-                fd[3][0] / (sU_d + kappa * s_v),
-                fo[3][0] / (sU_o + kappa * s_v),
-            ]
-        )
+
+@kernel
+def _invariant_step(
+    t: float,
+    p: np.ndarray,
+    q: np.ndarray,
+    d: int,
+    settings: np.ndarray,
+    state: np.ndarray,
+    p_prev: np.ndarray,
+    q_prev: np.ndarray,
+    filters: np.ndarray,
+    row: np.ndarray,
+) -> None:
+    """:meth:`InvariantFeatureStream.update_arrays` compiled: advances the stream's
+    ``state``, last sample and ``filters`` in place and writes the new ``row`` (the
+    class docstring's definitions; in Python each sample cost ~40 µs of interpreter
+    overhead, compiled ~3 µs)."""
+    filter_time, slow_filter_time, scale_time = settings[0], settings[1], settings[2]
+    prior_time, distance_time, kappa = settings[3], settings[4], settings[5]
+    o = 1 - d
+    distance = max(_distance(p[d], p[o]), 1e-9)
+    if state[0] == 0.0:
+        state[0], state[1], state[2] = 1.0, t, t
+        state[3] = state[4] = distance
+    else:
+        dt = t - state[1]
+        if not dt > 0.0:
+            return  # the previous row stands
+        state[1] = t
+        a_fast = 1.0 - math.exp(-dt / filter_time)
+        a_slow = 1.0 - math.exp(-dt / slow_filter_time)
+        for side in (d, o):
+            f = filters[side]
+            wx, wy, wz = _world_rotvec(q_prev[side], q[side])
+            for i in range(3):
+                v = (p[side, i] - p_prev[side, i]) / dt
+                w = (wx, wy, wz)[i] / dt
+                for stage, x, a in ((0, v, a_fast), (1, v, a_slow), (2, w, a_fast)):
+                    f[2 * stage, i] += a * (x - f[2 * stage, i])
+                    f[2 * stage + 1, i] += a * (f[2 * stage, i] - f[2 * stage + 1, i])
+        elapsed = t - state[2]
+        a_scale = min(1.0, dt / min(scale_time, prior_time + elapsed))
+        a_short = min(1.0, dt / min(distance_time, dt + elapsed))
+        state[3] += a_scale * (distance - state[3])
+        state[4] += a_short * (distance - state[4])
+        fd, fo = filters[d], filters[o]
+        state[5] += a_scale * (max(_length(fd[1]), _length(fo[1])) - state[5])
+        state[6] += a_scale * (max(_length(fd[5]), _length(fo[5])) - state[6])
+    p_prev[:, :] = p
+    q_prev[:, :] = q
+    fd, fo = filters[d], filters[o]
+    s_v, s_w = max(state[5], 1e-6), max(state[6], 1e-6)
+    u_d, u_o, w_d, w_o = fd[1], fo[1], fd[5], fo[5]
+    su_d, su_o = _length(u_d), _length(u_o)
+    sU_d, sU_o = _length(fd[3]), _length(fo[3])
+    sw_d, sw_o = _length(w_d), _length(w_o)
+    speed_sum = su_d + su_o + kappa * s_v
+    closing = 0.0
+    for i in range(3):
+        closing += (p[d, i] - p[o, i]) / distance * (u_d[i] - u_o[i])
+    row[0] = math.log(distance / state[3])
+    row[1] = math.log(distance / state[4])
+    row[2] = closing / speed_sum
+    row[3] = math.log(su_d / s_v + kappa)
+    row[4] = math.log(su_o / s_v + kappa)
+    row[5] = math.log(sU_d / s_v + kappa)
+    row[6] = math.log(sU_o / s_v + kappa)
+    row[7] = (sU_d - sU_o) / (sU_d + sU_o + kappa * s_v)
+    row[8] = _distance(u_d, u_o) / speed_sum
+    row[9] = math.log(sw_d / s_w + kappa)
+    row[10] = math.log(sw_o / s_w + kappa)
+    row[11] = _distance(w_d, w_o) / (sw_d + sw_o + kappa * s_w)
+    row[12] = fd[3, 0] / (sU_d + kappa * s_v)
+    row[13] = fo[3, 0] / (sU_o + kappa * s_v)
 
 
-def _norm(v: list[float]) -> float:
+@kernel
+def _length(v: np.ndarray) -> float:
     return math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
 
 
-def _world_rotvec(a: list[float], b: list[float]) -> list[float]:
+@kernel
+def _distance(a: np.ndarray, b: np.ndarray) -> float:
+    x, y, z = a[0] - b[0], a[1] - b[1], a[2] - b[2]
+    return math.sqrt(x * x + y * y + z * z)
+
+
+@kernel
+def _world_rotvec(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
     """log(b ⊗ a⁻¹): the world-frame rotation vector [rad] taking orientation a to b
     (unit quaternions x, y, z, w), the short way round."""
     ax, ay, az, aw = -a[0], -a[1], -a[2], a[3]
-    bx, by, bz, bw = b
+    bx, by, bz, bw = b[0], b[1], b[2], b[3]
     x = bw * ax + bx * aw + by * az - bz * ay
     y = bw * ay - bx * az + by * aw + bz * ax
     z = bw * az + bx * ay - by * ax + bz * aw
@@ -422,9 +450,9 @@ def _world_rotvec(a: list[float], b: list[float]) -> list[float]:
         x, y, z, w = -x, -y, -z, -w
     norm = math.sqrt(x * x + y * y + z * z)
     if norm < 1e-12:
-        return [2.0 * x, 2.0 * y, 2.0 * z]
+        return 2.0 * x, 2.0 * y, 2.0 * z
     k = 2.0 * math.atan2(norm, w) / norm
-    return [k * x, k * y, k * z]
+    return k * x, k * y, k * z
 
 
 MAX_CLOCK_GAP = 0.25  # [s] a longer gap between valid samples re-anchors the clock

@@ -8,13 +8,15 @@ A kernel is written as plain Python loops over NumPy arrays (floats, ints, bools
 ``None``), so that it reads as the math it states and runs uncompiled too.
 
 ``@kernel`` compiles on the first call (numba ``njit``, cached on disk next to the
-source, so only the first process after an install pays the ~1 s per kernel).
+source, so only the first process after an install pays the ~1 s per kernel). A kernel
+may call other kernels: they are compiled into it.
 ``QP_BIMANUAL_NO_JIT=1`` runs every kernel as plain Python (for debugging; ~100× slower).
 """
 
 from __future__ import annotations
 
 import os
+import types
 from collections.abc import Callable
 from typing import Any
 
@@ -28,6 +30,7 @@ class kernel:
         self.py_func = fn
         self.__doc__, self.__name__ = fn.__doc__, fn.__name__
         self._call: Callable[..., Any] = self._first_call
+        self._dispatcher: Any = None
 
     def __call__(self, *args: Any) -> Any:
         return self._call(*args)
@@ -36,6 +39,23 @@ class kernel:
         if os.environ.get("QP_BIMANUAL_NO_JIT") == "1":
             self._call = self.py_func
         else:
-            numba = require("numba", "the compiled kernels of the control tick")
-            self._call = numba.njit(cache=True, nogil=True)(self.py_func)
+            self._call = self.compiled()
         return self._call(*args)
+
+    def compiled(self) -> Any:
+        """The numba dispatcher (compiled lazily, once)."""
+        if self._dispatcher is None:
+            numba = require("numba", "the compiled kernels of the control tick")
+            fn = self.py_func
+            # kernels this one calls: numba sees their dispatchers, not these wrappers
+            callees = {
+                name: value.compiled()
+                for name in fn.__code__.co_names
+                if isinstance(value := fn.__globals__.get(name), kernel)
+            }
+            if callees:
+                fn = types.FunctionType(
+                    fn.__code__, {**fn.__globals__, **callees}, fn.__name__, fn.__defaults__
+                )
+            self._dispatcher = numba.njit(cache=True, nogil=True)(fn)
+        return self._dispatcher

@@ -48,7 +48,7 @@ def test_world_rotation_vector_matches_scipy() -> None:
     for _ in range(20):
         a, b = Rotation.random(random_state=rng), Rotation.random(random_state=rng)
         qb = b.as_quat() * (-1 if rng.random() < 0.5 else 1)  # either cover
-        got = _world_rotvec(a.as_quat().tolist(), qb.tolist())
+        got = _world_rotvec(a.as_quat(), qb)
         np.testing.assert_allclose(got, (b * a.inv()).as_rotvec(), atol=1e-9)
 
 

@@ -71,7 +71,9 @@ class ActionClassifier:
         """(label, voted probabilities (C,)) after the row (6,) of this tick."""
         x = (feature_row - self._mean) / self._std
         y, h, c = lstm_step(self._w, x, self._h, self._c)
-        if not math.isfinite(float(h.sum() + c.sum() + y.sum())):
+        # (y is finite only if h is, and c is: with finite weights any NaN or overflow
+        # in the state reaches the head)
+        if not math.isfinite(float(y.sum())):
             # a non-finite row (or overflow) never enters the state: skip the tick and
             # recover from a zero state, as at the start of a session
             self.non_finite_rows += 1
