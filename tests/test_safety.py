@@ -530,11 +530,12 @@ def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() ->
 
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
-    """Each numba kernel on the tick's path (the safety layer's and the LSTM step) gives
-    what its plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs
-    and what the docstrings state)."""
+    """Each numba kernel on the tick's path (the safety layer's, the LSTM step and vote,
+    the feature stream) gives what its plain-Python source gives (the source is what
+    QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
     from qp_bimanual.backends.qp import _half_spaces
-    from qp_bimanual.classifier.lstm import _lstm_step
+    from qp_bimanual.classifier.lstm import _lstm_step, _vote_push
+    from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
     from qp_bimanual.safety import (
         braking_path,
         certified_to_rest,
@@ -582,7 +583,20 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
             ),
         ),
     ]
+    # kernels that advance a state in place: results and the arrays they changed
+    ring, total = rng.uniform(0, 1, (5, 7)), rng.uniform(0, 3, 7)
+    calls.append((_vote_push, (ring, total, 8, rng.uniform(0, 1, 7))))
+    stream = InvariantFeatureStream(FeatureConfig(feature_set="invariant"))
+    for k in range(3):  # past the first sample, so the filters run
+        pose = (rng.normal(0, 0.3, (2, 3)), rng.normal(0, 1, (2, 4)))
+        stream.update_arrays(0.01 * k, pose[0], pose[1] / np.linalg.norm(pose[1], axis=1)[:, None])
+    state = (stream._d, stream._settings, stream._state, stream._p_prev, stream._q_prev)
+    calls.append((_invariant_step, (0.04, *pose, *state, stream._filters, stream._row)))
     for kernel, args in calls:
-        compiled, plain = kernel(*args), kernel.py_func(*args)
-        for a, b in zip(*(x if isinstance(x, tuple) else (x,) for x in (compiled, plain))):
-            np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=kernel.__name__)
+        copies = [a.copy() if isinstance(a, np.ndarray) else a for a in args]
+        compiled, plain = kernel(*args), kernel.py_func(*copies)
+        compiled = (*(compiled if isinstance(compiled, tuple) else (compiled,)), *args)
+        plain = (*(plain if isinstance(plain, tuple) else (plain,)), *copies)
+        for a, b in zip(compiled, plain):
+            if a is not None:
+                np.testing.assert_allclose(a, b, rtol=1e-12, atol=1e-15, err_msg=kernel.__name__)

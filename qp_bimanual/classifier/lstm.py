@@ -162,13 +162,26 @@ class VoteWindow:
         self._count = 0
 
     def push(self, y: np.ndarray) -> np.ndarray:
-        slot = self._count % self.window
-        if self._count >= self.window:
-            self._sum -= self._ring[slot]
-        self._ring[slot] = y
-        self._sum += y
+        mean = _vote_push(self._ring, self._sum, self._count, y)
         self._count += 1
-        return self._sum / min(self._count, self.window)
+        return mean
+
+
+@kernel
+def _vote_push(ring: np.ndarray, total: np.ndarray, count: int, y: np.ndarray) -> np.ndarray:
+    """:meth:`VoteWindow.push` compiled: ``y`` into the ring (ω, C) and the running
+    ``total`` in place (the ``count``-th push); returns the mean of the window."""
+    window = len(ring)
+    slot = count % window
+    mean = np.empty(len(y))
+    filled = min(count + 1, window)
+    for k in range(len(y)):
+        if count >= window:
+            total[k] -= ring[slot, k]
+        ring[slot, k] = y[k]
+        total[k] += y[k]
+        mean[k] = total[k] / filled
+    return mean
 
 
 def vote(probabilities: np.ndarray, window: int) -> np.ndarray:

@@ -73,7 +73,7 @@ class ActionClassifier:
         y, h, c = lstm_step(self._w, x, self._h, self._c)
         # (y is finite only if h is, and c is: with finite weights any NaN or overflow
         # in the state reaches the head)
-        if not math.isfinite(float(y.sum())):
+        if not math.isfinite(sum(y.tolist())):
             # a non-finite row (or overflow) never enters the state: skip the tick and
             # recover from a zero state, as at the start of a session
             self.non_finite_rows += 1
