@@ -4,7 +4,8 @@ braking-curve collision rows (``backends/qp.py``).
 
 The QP keeps the checked pairs apart only to first order (its rows are linear in Δq),
 and its soft fallback and the hard fixed-offset projection may not keep them at all, so
-the controller checks the configuration it is about to emit. One pinocchio call
+the controller checks the configuration it is about to emit, and every tick of braking
+from it to rest (:meth:`ClearanceMonitor.braking_path_clear`). One pinocchio call
 (``computeDistances``: forward kinematics, geometry placements and every pair's exact
 coal distance, in C++) costs ~20 µs for the default robot's 27 pairs and names the
 closest pair, so the reported minimum is always exact.
