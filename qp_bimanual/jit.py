@@ -1,7 +1,8 @@
 """Compiled kernels for the tick's small-array arithmetic (numba, loaded on first use).
 
 Per tick the self-collision rows and the safety stage's checks work on a handful of
-pairs and ~15 joints, the LSTM step on a few small matrices. In NumPy each of the
+pairs and ~15 joints, the classifier's feature stream, LSTM step and vote on a few
+small arrays. In NumPy each of the
 dozens of vector operations that takes costs 1–5 µs of call overhead, whatever the array
 size, so they cost a few hundred µs; the same loops compiled cost a few µs a call.
 A kernel is written as plain Python loops over NumPy arrays (floats, ints, bools; no

@@ -100,7 +100,7 @@ def _lstm_step(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """:func:`lstm_step` compiled (the module docstring's equations; σ(z) = ½(1 +
     tanh(z/2)), which cannot overflow). A step is ~5k multiply-adds: in NumPy its dozen
-    small operations cost ~35 µs of call overhead, compiled ~3 µs."""
+    small operations cost ~40 µs, mostly call overhead; compiled ~11 µs."""
     n, n_classes = len(h), len(b_out)
     gates = np.dot(w_ih, x) + np.dot(w_hh, h) + b  # BLAS matrix-vector products
     c_new, h_new = np.empty(n), np.empty(n)
