@@ -72,7 +72,7 @@ class _Reach:
         solver.add_regularization_task(1e-6)
 
     def reachable(self, q: np.ndarray, T_world_goal: np.ndarray) -> bool:
-        from qp_bimanual.controller import _pose_errors
+        from qp_bimanual.geometry import pose_errors
 
         robot = self.robot
         robot.set_q(q)
@@ -85,7 +85,7 @@ class _Reach:
                 return True  # unproven: the late recovery counts against the controller
             robot.wrapper.update_kinematics()
         T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
-        position, angle = _pose_errors(T_ee, T_world_goal)
+        position, angle = pose_errors(T_ee, T_world_goal)
         return bool(position.max() <= RECOVERED_POSITION and angle.max() <= RECOVERED_ANGLE)
 
 

@@ -43,6 +43,7 @@ from qp_bimanual.backends.qp import PlacoQPBackend
 from qp_bimanual.classifier.online import ActionClassifier
 from qp_bimanual.command import Command, TickDiagnostics
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.geometry import pose_errors
 from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.policy import AssistanceConfig, AssistancePolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
@@ -155,20 +156,6 @@ class LoopStats:
     relatches: int = 0  # arms re-latched after an invalid stretch (tracking lost)
     arbitration_solves: int = 0  # self-handover NLP solves
     arbitration_failures: int = 0  # ... that failed (the relative goals were used)
-
-
-def _pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Per-side position error [m] and rotation angle [rad] between (2, 4, 4) poses.
-
-    angle = acos((trace(R_aᵀ R_b) − 1) / 2) with trace(R_aᵀ R_b) = Σ_ij R_a[ij] R_b[ij].
-    Plain floats: for two 4x4 matrices this is several times cheaper than NumPy calls.
-    """
-    position, angle = [], []
-    for A, B in zip(T_a.tolist(), T_b.tolist()):
-        position.append(math.dist((A[0][3], A[1][3], A[2][3]), (B[0][3], B[1][3], B[2][3])))
-        trace = sum(A[i][j] * B[i][j] for i in range(3) for j in range(3))
-        angle.append(math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0)))))
-    return np.array(position), np.array(angle)
 
 
 class SharedController:
@@ -317,7 +304,7 @@ class SharedController:
 
         q_prev, step_prev = self.q, self.dq_step
         step_lower, step_upper = self._step_bounds(q_prev, step_prev)
-        result = self.backend.solve(decision.task_set, step_lower, step_upper)
+        result = self.backend.solve(decision.task_set, step_lower, step_upper, self.T_world_ee)
         t_qp = clock()
 
         # Safety: verify the solver output, count, then enforce (never trust blindly).
@@ -379,7 +366,7 @@ class SharedController:
         t_safety = clock()
 
         T_world_goal = decision.T_world_goal
-        position_error, orientation_error = _pose_errors(T_ee, T_world_goal)
+        position_error, orientation_error = pose_errors(T_ee, T_world_goal)
         stats.ticks += 1
         stats.invalid_samples += not all_valid
         stats.qp_failures += int(status != "ok")

@@ -13,6 +13,8 @@ import math
 
 import numpy as np
 
+from qp_bimanual.jit import kernel
+
 _EPS = 1e-12
 
 
@@ -46,6 +48,66 @@ def pose_from_floats(p: list[float], q: list[float], scale: float = 1.0) -> np.n
             [0.0, 0.0, 0.0, 1.0],
         ]
     )
+
+
+@kernel
+def pose_errors(T_a: np.ndarray, T_b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Position error [m] and rotation angle [rad] between each pair of poses (k, 4, 4):
+    |p_a − p_b| and acos((trace(R_aᵀ R_b) − 1) / 2), trace(R_aᵀ R_b) = Σ_ij R_a,ij R_b,ij."""
+    k = T_a.shape[0]
+    position, angle = np.empty(k), np.empty(k)
+    for i in range(k):
+        dx = T_a[i, 0, 3] - T_b[i, 0, 3]
+        dy = T_a[i, 1, 3] - T_b[i, 1, 3]
+        dz = T_a[i, 2, 3] - T_b[i, 2, 3]
+        position[i] = math.sqrt(dx * dx + dy * dy + dz * dz)
+        trace = 0.0
+        for r in range(3):
+            for c in range(3):
+                trace += T_a[i, r, c] * T_b[i, r, c]
+        angle[i] = math.acos(max(-1.0, min(1.0, 0.5 * (trace - 1.0))))
+    return position, angle
+
+
+@kernel
+def mapped_pose(
+    A: np.ndarray, p: np.ndarray, q: np.ndarray, scale: float, B: np.ndarray, out: np.ndarray
+) -> None:
+    """``out`` (4, 4) ← A · [R(q), scale·p; 0, 1] · B, A and B (4, 4) poses, q (x, y, z,
+    w) a unit quaternion (the per-tick hand → world map of the retargeter)."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    T = np.empty((4, 4))
+    T[0, 0], T[0, 1], T[0, 2] = (
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+    )
+    T[1, 0], T[1, 1], T[1, 2] = (
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+    )
+    T[2, 0], T[2, 1], T[2, 2] = (
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    )
+    for r in range(3):
+        T[r, 3] = scale * p[r]
+        T[3, r] = 0.0
+    T[3, 3] = 1.0
+    AT = np.zeros((4, 4))
+    for r in range(4):
+        for m in range(4):
+            a = A[r, m]
+            for c in range(4):
+                AT[r, c] += a * T[m, c]
+    for r in range(4):
+        for c in range(4):
+            total = 0.0
+            for m in range(4):
+                total += AT[r, m] * B[m, c]
+            out[r, c] = total
 
 
 def matrix_to_quat(R: np.ndarray) -> np.ndarray:

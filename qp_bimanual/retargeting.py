@@ -30,7 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.geometry import pose_from_floats
+from qp_bimanual.geometry import mapped_pose, pose_from_floats
 from qp_bimanual.hands import SIDES, WORKSPACE_BOUND, HandFrame, Side
 
 
@@ -180,8 +180,9 @@ class MimicryRetargeter:
         refused = False
         T_world_hand = np.full((2, 4, 4), np.nan)
         valid = frame.valid.tolist()
-        positions = frame.position.tolist()
-        quaternions = frame.quaternion.tolist()
+        position = np.asarray(frame.position, dtype=float)
+        quaternion = np.asarray(frame.quaternion, dtype=float)
+        positions, quaternions = position.tolist(), quaternion.tolist()
         t = frame.t
         for side in SIDES:
             if not valid[side]:
@@ -196,10 +197,9 @@ class MimicryRetargeter:
                 valid[side] = False
                 refused = True
                 continue
-            T_hand_scaled = pose_from_floats(p, q, self.scale)
             last = self._last[side]
             if self._engage_requested[side]:
-                self._latch(side, T_hand_scaled, T_world_ee[side])
+                self._latch(side, pose_from_floats(p, q, self.scale), T_world_ee[side])
                 self._engage_requested[side] = False
                 self._engaged[side] = True
             elif (
@@ -208,14 +208,19 @@ class MimicryRetargeter:
                 and not t - last[0] <= self.config.relatch_after
             ):
                 # back after losing the hand: a clutch in, the goal starts at the robot
-                self._latch(side, T_hand_scaled, T_world_ee[side])
+                self._latch(side, pose_from_floats(p, q, self.scale), T_world_ee[side])
                 relatched[side] = True
             elif self._engaged[side] and self._is_jump(side, t, p, q):
                 # Re-latch at the current goal: the goal continues, the jump is absorbed.
-                self._latch(side, T_hand_scaled, self.T_world_goal[side].copy())
+                self._latch(
+                    side, pose_from_floats(p, q, self.scale), self.T_world_goal[side].copy()
+                )
                 rejected[side] = True
             if self._ever_latched[side]:
-                T_world_hand[side] = self._A[side] @ T_hand_scaled @ self._B[side]
+                mapped_pose(  # T_world_hand = A · T_Hs · B
+                    self._A[side], position[side], quaternion[side], self.scale,
+                    self._B[side], T_world_hand[side],
+                )  # fmt: skip
                 if self._engaged[side]:
                     self.T_world_goal[side] = T_world_hand[side]
             self._last[side] = (t, p, q)

@@ -232,6 +232,27 @@ class ClearanceMonitor:
                 distances[pair], measured_at[pair] = distance, k
             k += 1
 
+    def witnesses(self, pairs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """What the distance rows of ``pairs`` (k,) need at the last update's
+        configuration: pinocchio's world-frame joint Jacobians (6, nv) over the whole
+        model, the witness points p₁ on body a and p₂ on body b (k, 2, 3) and coal's
+        normals (k, 3) for pairs in contact (below :data:`CONTACT_DISTANCE`; zero
+        elsewhere, where the points give the normal)."""
+        results = self._results_at_q()
+        if self._jacobians_at is None:
+            self.pin.computeJointJacobians(self._model, self._data, self._q_full)
+            self._jacobians_at = self._q_full
+        points: list[np.ndarray] = []  # ~1 µs an accessor
+        for r in map(results.__getitem__, pairs.tolist()):
+            points += (r.getNearestPoint1(), r.getNearestPoint2())
+        normals = np.zeros((len(pairs), 3))
+        if self.minimum < CONTACT_DISTANCE:  # some pair in contact (rare)
+            for i, pair in enumerate(pairs.tolist()):
+                if self.distances[pair] < CONTACT_DISTANCE:
+                    normals[i] = results[pair].normal
+        witness = np.concatenate(points).reshape(len(pairs), 2, 3) if points else _NO_POINTS
+        return self._data.J, witness, normals
+
     def distance_jacobians(
         self, pairs: np.ndarray, step: np.ndarray | None = None
     ) -> tuple[np.ndarray, np.ndarray | None]:
@@ -239,23 +260,12 @@ class ClearanceMonitor:
         configuration, and (with a joint ``step`` [rad]) how far each pair's witness
         points move relative to each other over that step [m], to first order (see
         :func:`distance_rows`)."""
-        results = self._results_at_q()
-        if self._jacobians_at is None:
-            self.pin.computeJointJacobians(self._model, self._data, self._q_full)
-            self._jacobians_at = self._q_full
         pairs = np.asarray(pairs, dtype=np.int64)
-        points: list[np.ndarray] = []  # p₁ on a, p₂ on b per pair (~1 µs an accessor)
-        for r in map(results.__getitem__, pairs.tolist()):
-            points += (r.getNearestPoint1(), r.getNearestPoint2())
-        distances = self.distances[pairs]
-        # apart, the normal is (p₂ − p₁)/|p₂ − p₁|; in contact, coal's own
-        normals = np.zeros((len(pairs), 3))
-        for i in np.flatnonzero(distances < CONTACT_DISTANCE).tolist():
-            normals[i] = results[pairs[i]].normal
+        J_world, points, normals = self.witnesses(pairs)
         grad, sliding = distance_rows(
-            self._data.J[:, self._v_cols],
-            np.concatenate(points).reshape(len(pairs), 2, 3) if points else np.zeros((0, 2, 3)),
-            distances,
+            J_world[:, self._v_cols],
+            points,
+            self.distances[pairs],
             normals,
             pairs,
             self._support_a,
@@ -264,8 +274,15 @@ class ClearanceMonitor:
         )
         return grad, None if step is None else sliding
 
+    @property
+    def supports(self) -> tuple[np.ndarray, np.ndarray]:
+        """S_a, S_b (P, n) 0/1: which controlled joints move each pair's first and
+        second body."""
+        return self._support_a, self._support_b
+
 
 _NO_STEP = np.zeros(0)
+_NO_POINTS = np.zeros((0, 2, 3))
 
 
 @kernel

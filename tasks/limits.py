@@ -338,7 +338,7 @@ class SelfCollisionAvoidance(Constraint):
         pair's bodies move relative to each other this tick: the witness points'
         ``sliding`` (k,) [m] at the box's centre plus what the box lets the joints change
         it, Σ_j L_j (hi_j − lo_j)/2 (``lipschitz`` (k, n) [m/rad])."""
-        return _approach_bounds(
+        return braking_row_bounds(
             distance,
             J_distance,
             a_max,
@@ -382,7 +382,7 @@ def _may_bind(
 
 
 @kernel
-def _approach_bounds(
+def braking_row_bounds(
     d: np.ndarray,
     J: np.ndarray,
     a_max: np.ndarray,
@@ -394,7 +394,8 @@ def _approach_bounds(
     margin: float,
     share: float,
 ) -> np.ndarray:
-    """:meth:`SelfCollisionAvoidance.approach_bounds`, compiled."""
+    """:meth:`SelfCollisionAvoidance.approach_bounds`, compiled (a kernel: a backend's
+    own compiled row builder may call it)."""
     out = np.empty(len(d))
     for i in range(len(d)):
         deceleration = 0.0  # Σ_j |J_d,j| a_max,j [m/s²]

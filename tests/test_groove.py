@@ -119,10 +119,15 @@ def test_every_mode_moves_its_metric_the_same_way_in_both_backends() -> None:
             on, off = results[mode]["on"][metric], results[mode]["off"][metric]
             if results is groove and mode == "hold_still":
                 # groove compiles HoldStill as the paper's end-effector velocity weight
-                # (5), which does not hold against mimicry: 21.34 vs 21.39 mm before the
-                # acceleration limits, within 3 % either way after (issue 16 makes the
-                # two backends' holds comparable). Stated, so a change shows.
-                assert abs(on - off) < 0.05 * off, (mode, on, off)
+                # (5), which does not hold against mimicry (issue 16 makes the two
+                # backends' holds comparable): the held hand drifts about as far as
+                # without it. The SQP's capped iterations make the figure sensitive to
+                # rounding (1e-16 m changes in the goals move it between 23 and 27 mm
+                # either way), so the statement has a margin: the hold removes less
+                # than half of the drift, where the QP's removes over nine tenths.
+                assert on > 0.5 * off, (mode, on, off)
+                qp_on, qp_off = qp[mode]["on"][metric], qp[mode]["off"][metric]
+                assert qp_on < 0.1 * qp_off, (mode, qp_on, qp_off)
                 continue
             assert on < off, (results["meta"]["backend"], mode, on, off)
 

@@ -5,13 +5,16 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 from conftest import REST_HANDS, hand_frame
 
 from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.geometry import (
     axis_angle_to_matrix,
     make_pose,
+    mapped_pose,
     matrix_to_quat,
+    pose_errors,
     pose_from_floats,
     quat_to_matrix,
     rotation_log,
@@ -69,8 +72,20 @@ def test_quaternion_matrix_round_trip() -> None:
         q /= np.linalg.norm(q)
         back = matrix_to_quat(quat_to_matrix(q))
         assert np.allclose(back, q if q[3] >= 0 else -q, atol=1e-12)
-        T = pose_from_floats(list(rng.normal(size=3)), list(q), 2.0)
+        p = rng.normal(size=3)
+        T = pose_from_floats(list(p), list(q), 2.0)
         assert np.allclose(T[:3, :3], quat_to_matrix(q), atol=1e-15)
+        # the retargeter's compiled map A · T · B, and the tracking errors against it
+        qa = rng.normal(size=4)
+        A, B = pose_from_floats(list(rng.normal(size=3)), list(qa / np.linalg.norm(qa))), np.eye(4)
+        B[:3, :3] = quat_to_matrix(q).T
+        mapped = np.empty((4, 4))
+        mapped_pose(A, p, q, 2.0, B, mapped)
+        np.testing.assert_allclose(mapped, A @ T @ B, atol=1e-14)
+        position, angle = pose_errors(np.array([mapped, A]), np.array([A @ T, A]))
+        assert position == pytest.approx([0.0, 0.0], abs=1e-14)
+        assert angle[0] == pytest.approx(2.0 * math.acos(min(1.0, abs(q[3]))), abs=1e-7)
+        assert angle[1] == pytest.approx(0.0, abs=1e-7)
 
 
 def test_hands_driven_through_each_other_never_collide(default_robot) -> None:

@@ -135,7 +135,7 @@ def test_a_failed_solve_decelerates_within_the_acceleration_limit(default_robot)
     assert np.abs(controller.dq_step).max() > 0.005  # moving briskly
 
     class Broken:
-        def solve(self, task_set, lo=None, hi=None):
+        def solve(self, task_set, lo=None, hi=None, T_world_ee=None):
             from qp_bimanual.backends.qp import QPResult
 
             return QPResult(np.full(default_robot.n_joints, np.nan), "ok")
@@ -531,11 +531,13 @@ def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() ->
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
     """Each numba kernel on the tick's path (the safety layer's, the LSTM step and vote,
-    the feature stream) gives what its plain-Python source gives (the source is what
-    QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
+    the feature stream, the retargeter's map and the tracking errors) gives what its
+    plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs and what
+    the docstrings state)."""
     from qp_bimanual.backends.qp import _half_spaces
     from qp_bimanual.classifier.lstm import _lstm_step, _vote_push
     from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
+    from qp_bimanual.geometry import mapped_pose, pose_errors
     from qp_bimanual.safety import (
         braking_path,
         certified_to_rest,
@@ -563,7 +565,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     calls = [
         (limits._step_box, (rng.normal(0, 1, n), rng.normal(0, 0.02, n), *box)),
         (limits._may_bind, (distance, L, lo, hi, a_max, dt, *settings, np.arange(6))),
-        (limits._approach_bounds, (*rows, *settings)),
+        (limits.braking_row_bounds, (*rows, *settings)),
         (limits._braking_target, (np.eye(4), pose, pose, 3e-4, 1e-3)),
         (distance_rows, (rng.normal(0, 1, (6, n)), *witness, np.arange(6), support, support, lo)),
         (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
@@ -586,6 +588,9 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     # kernels that advance a state in place: results and the arrays they changed
     ring, total = rng.uniform(0, 1, (5, 7)), rng.uniform(0, 3, 7)
     calls.append((_vote_push, (ring, total, 8, rng.uniform(0, 1, 7))))
+    poses = np.array([pose, np.eye(4), pose @ pose])
+    calls.append((pose_errors, (poses, poses[::-1].copy())))
+    calls.append((mapped_pose, (pose, rng.normal(0, 1, 3), axis, 1.3, pose.T.copy(), np.eye(4))))
     stream = InvariantFeatureStream(FeatureConfig(feature_set="invariant"))
     for k in range(3):  # past the first sample, so the filters run
         pose = (rng.normal(0, 0.3, (2, 3)), rng.normal(0, 1, (2, 4)))

@@ -493,10 +493,13 @@ class GrooveBackend:
         task_set: TaskSet,
         step_lower: np.ndarray | None = None,
         step_upper: np.ndarray | None = None,
+        T_world_ee: np.ndarray | None = None,
     ) -> QPResult:
         """One IK step from the model's current configuration (as the QP backend; the
         ``bounded`` variant takes the tick's step box as its bounds, the ``relaxedik``
-        variant only the position limits, as the paper's formulation)."""
+        variant only the position limits, as the paper's formulation). ``T_world_ee``
+        is accepted for the backends' common signature; the NLP computes its own
+        kinematics."""
         robot = self.robot
         q1 = robot.get_q()
         if not self._history or not np.array_equal(self._history[-1], q1):

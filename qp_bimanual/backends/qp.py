@@ -53,7 +53,7 @@ from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.jit import kernel
 from qp_bimanual.robot.loader import LoadedRobot
-from qp_bimanual.safety import ClearanceMonitor
+from qp_bimanual.safety import ClearanceMonitor, distance_rows
 from qp_bimanual.tasks import (
     Constraint,
     EndEffectorPose,
@@ -71,6 +71,7 @@ from qp_bimanual.tasks import (
     relative_pose_error,
 )
 from qp_bimanual.tasks.base import blend_weight
+from qp_bimanual.tasks.limits import braking_row_bounds
 
 # Weight given to hard tasks/constraints when the soft-only fallback problem is solved.
 FALLBACK_SOFT_WEIGHT = 1e3  # [cost] / [task unit]²
@@ -144,15 +145,20 @@ class _TargetShaper:
     """Braking-curve pose targets (:func:`~qp_bimanual.tasks.braking_target`) for one end
     effector frame, remembering the goal of the previous tick."""
 
-    def __init__(self, wrapper: object, frame: str, steps: tuple[float, float] | None) -> None:
-        self.wrapper, self.frame, self.steps = wrapper, frame, steps
+    def __init__(
+        self,
+        frame_pose: Callable[[str], np.ndarray],
+        frame: str,
+        steps: tuple[float, float] | None,
+    ) -> None:
+        self.frame_pose, self.frame, self.steps = frame_pose, frame, steps
         self.goal_prev: np.ndarray | None = None
 
     def __call__(self, T_world_goal: np.ndarray) -> np.ndarray:
         if self.steps is None:
             return T_world_goal
         target = braking_target(
-            self.wrapper.get_T_world_frame(self.frame), T_world_goal, self.goal_prev, *self.steps
+            self.frame_pose(self.frame), T_world_goal, self.goal_prev, *self.steps
         )
         self.goal_prev = np.array(T_world_goal, dtype=float)
         return target
@@ -217,15 +223,15 @@ class _CompiledVelocity(_Compiled):
         make: Callable[[], object],
         remove: Callable[[object], None],
         frame: str,
-        wrapper: object,
+        frame_pose: Callable[[str], np.ndarray],
     ) -> None:
         super().__init__(name, make, remove)
-        self.frame, self.wrapper = frame, wrapper
+        self.frame, self.frame_pose = frame, frame_pose
 
     def update(self, spec: EndEffectorVelocity) -> None:
         self.configure(spec.priority, (spec.weight,))
         if self.handle is not None:
-            self.handle.target_world = self.wrapper.get_T_world_frame(self.frame)[:3, 3]
+            self.handle.target_world = self.frame_pose(self.frame)[:3, 3]
 
 
 class _CompiledFixedOffset(_Compiled):
@@ -305,6 +311,7 @@ class _CompiledSelfCollision(_Compiled):
         )
         self.spec: SelfCollisionAvoidance | None = None
         self.rows = 0
+        self._all_pairs: np.ndarray | None = None
 
     def update(self, spec: SelfCollisionAvoidance) -> None:
         self.spec = spec
@@ -316,22 +323,68 @@ class _CompiledSelfCollision(_Compiled):
         monitor = backend.clearance_monitor()
         monitor.update(q)
         lipschitz, a_max, dt = monitor.coefficients, robot.a_max, backend.dt
+        if self._all_pairs is None:
+            self._all_pairs = np.arange(monitor.n_pairs, dtype=np.int64)
         # pairs that could need braking (a fast arm must start braking far out)
-        pairs = spec.may_bind(monitor.distances, lipschitz, step_lower, step_upper, a_max, dt)
+        pairs = spec.may_bind(
+            monitor.distances, lipschitz, step_lower, step_upper, a_max, dt, self._all_pairs
+        )
         self.rows = len(pairs)
         if not len(pairs):
             self.handle.A, self.handle.b = self._idle
             return
-        # ∂d/∂q (k, n), and how far the witness points move relative to each other this
-        # tick if the joints keep their step (the box's centre)
-        J, sliding = monitor.distance_jacobians(pairs, 0.5 * (step_lower + step_upper))
-        bound = spec.approach_bounds(
-            monitor.distances[pairs], J, a_max, step_lower, step_upper, dt, sliding,
-            lipschitz[pairs],
+        J_world, points, normals = monitor.witnesses(pairs)
+        self.handle.A, self.handle.b = _collision_half_spaces(
+            J_world, robot.v_index, points, normals, monitor.distances, pairs,
+            *monitor.supports, lipschitz, a_max, step_lower, step_upper, dt,
+            spec.margin, spec.braking_share, q, robot.q_index, self._idle[0].shape[1],
         )  # fmt: skip
-        self.handle.A, self.handle.b = _half_spaces(
-            J, bound, q, robot.q_index, self._idle[0].shape[1]
-        )
+
+
+@kernel
+def _collision_half_spaces(
+    J_world: np.ndarray,
+    v_index: np.ndarray,
+    points: np.ndarray,
+    normals: np.ndarray,
+    distances: np.ndarray,
+    pairs: np.ndarray,
+    support_a: np.ndarray,
+    support_b: np.ndarray,
+    lipschitz: np.ndarray,
+    a_max: np.ndarray,
+    lo: np.ndarray,
+    hi: np.ndarray,
+    dt: float,
+    margin: float,
+    share: float,
+    q: np.ndarray,
+    q_index: np.ndarray,
+    nq: int,
+) -> tuple[np.ndarray, np.ndarray]:
+    """The collision rows A q⁺ ≤ b of ``pairs`` in one compiled call: their distance
+    Jacobians and witness-point motion over the box's centre step
+    (:func:`~qp_bimanual.safety.distance_rows`), the braking-curve bounds
+    (:func:`~qp_bimanual.tasks.limits.braking_row_bounds`), as half-spaces
+    (:func:`_half_spaces`). ``J_world`` (6, nv) over the model's velocity entries
+    (controlled joint j at ``v_index[j]``); ``distances`` and ``lipschitz`` of all
+    pairs."""
+    n, k = len(v_index), len(pairs)
+    J = np.empty((6, n))
+    for r in range(6):
+        for j in range(n):
+            J[r, j] = J_world[r, v_index[j]]
+    centre = np.empty(n)
+    for j in range(n):
+        centre[j] = 0.5 * (lo[j] + hi[j])
+    d, L = np.empty(k), np.empty((k, n))
+    for i in range(k):
+        d[i] = distances[pairs[i]]
+        for j in range(n):
+            L[i, j] = lipschitz[pairs[i], j]
+    grad, sliding = distance_rows(J, points, d, normals, pairs, support_a, support_b, centre)
+    bound = braking_row_bounds(d, grad, a_max, lo, hi, dt, sliding, L, margin, share)
+    return _half_spaces(grad, bound, q, q_index, nq)
 
 
 @kernel
@@ -385,6 +438,10 @@ class PlacoQPBackend:
         self._structure: tuple[int, ...] = ()
         self._bound: list[tuple[_Compiled, Task | Constraint]] = []
         self._compiled: dict[str, _Compiled] = {}
+        # frame → world pose at the solve's start configuration (forward kinematics once
+        # a solve per frame: several tasks read the same end effector)
+        self._frame_poses: dict[str, np.ndarray] = {}
+        self._ee_frames = tuple(robot.ee_frame(side) for side in SIDES)
         self._factories: dict[type, Callable[[Task | Constraint], _Compiled]] = {
             EndEffectorPose: self._make_pose,
             HoldStill: self._make_pose,
@@ -409,7 +466,7 @@ class PlacoQPBackend:
         if self.tracking_deceleration is not None:
             linear, angular = self.tracking_deceleration
             steps = (linear * self.dt**2, angular * self.dt**2)
-        return _TargetShaper(self.robot.wrapper, self.robot.ee_frame(side), steps)
+        return _TargetShaper(self._frame_pose, self.robot.ee_frame(side), steps)
 
     def _make_velocity(self, spec: EndEffectorVelocity) -> _Compiled:
         frame = self.robot.ee_frame(spec.side)
@@ -418,7 +475,7 @@ class PlacoQPBackend:
             lambda: self.solver.add_position_task(frame, np.zeros(3)),
             self.solver.remove_task,
             frame,
-            self.robot.wrapper,
+            self._frame_pose,
         )
 
     def _make_fixed_offset(self, spec: FixedOffset) -> _Compiled:
@@ -544,15 +601,19 @@ class PlacoQPBackend:
         task_set: TaskSet,
         step_lower: np.ndarray | None = None,
         step_upper: np.ndarray | None = None,
+        T_world_ee: np.ndarray | None = None,
     ) -> QPResult:
         """One IK step from the model's current configuration (kinematics up to date).
 
         ``step_lower``/``step_upper`` [rad]: the tick's admissible step box
         (:class:`~qp_bimanual.tasks.StepBounds`), enforced as hard bounds; without them
-        the joint limits are the robot's and the velocity limits v_max·dt. Returns the
-        new controlled joint positions; the model's ``state.q`` is left at the result
+        the joint limits are the robot's and the velocity limits v_max·dt.
+        ``T_world_ee`` (2, 4, 4): the end effectors' poses at that configuration, if
+        the caller has them (saves their forward kinematics). Returns the new
+        controlled joint positions; the model's ``state.q`` is left at the result
         (``hold``: unchanged).
         """
+        self._frame_poses = {} if T_world_ee is None else dict(zip(self._ee_frames, T_world_ee))
         self._sync(task_set)
         q_start_full = self.robot.wrapper.state.q.copy()  # the binding returns a view
         q_start = q_start_full[self._q_cols]
@@ -585,6 +646,13 @@ class PlacoQPBackend:
         return QPResult(
             q_start_full[self.robot.q_index].copy(), "hold", f"{error}; fallback: {error2}"
         )
+
+    def _frame_pose(self, frame: str) -> np.ndarray:
+        """(4, 4) world pose of ``frame`` at the solve's start configuration."""
+        T = self._frame_poses.get(frame)
+        if T is None:
+            T = self._frame_poses[frame] = self.robot.wrapper.get_T_world_frame(frame)
+        return T
 
     def _set_step_box(
         self, q: np.ndarray, step_lower: np.ndarray | None, step_upper: np.ndarray | None
