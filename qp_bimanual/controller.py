@@ -212,6 +212,9 @@ class SharedController:
             else GrooveBackend(robot, config.dt, config.groove)
         )
         self._ee_frames = tuple((side, robot.ee_frame(side)) for side in SIDES)
+        self._ee_frame_ids = tuple(
+            robot.wrapper.model.getFrameId(robot.ee_frame(side)) for side in SIDES
+        )
         self.stats = LoopStats()
         self.reset()
 
@@ -253,7 +256,10 @@ class SharedController:
         self.retargeter.disengage(sides)
 
     def _ee_poses(self) -> np.ndarray:
-        """(2, 4, 4) end-effector poses of the model's current configuration."""
+        """(2, 4, 4) end-effector poses of the model's current configuration (from the
+        clearance check's forward kinematics when it ran at it: cheaper than placo's)."""
+        if self.clearance is not None and self.clearance.measured(self.q):
+            return self.clearance.frame_poses(self._ee_frame_ids)
         get = self.robot.wrapper.get_T_world_frame
         out = np.empty((2, 4, 4))
         for side, frame in self._ee_frames:
@@ -291,7 +297,7 @@ class SharedController:
             if self.classifier is None:
                 action = NULL_LABEL
             else:
-                if retarget.rejected_jump.any() or retarget.relatched.any():
+                if retarget.n_rejected or retarget.n_relatched:
                     self.classifier.restart_stream()
                 action, voted = self.classifier.update(frame)
                 confidence = float(voted[LABEL_INDEX[action]])
@@ -317,9 +323,10 @@ class SharedController:
         # ufuncs rather than np.clip: same result, a third of the call overhead
         q_cmd = np.minimum(np.maximum(q_out, lower), upper)
         clamped = q_cmd - q_out
+        was_clamped = bool(clamped.any())
         limit_violations = velocity_violations = acceleration_violations = 0
         # (a hold is Δq = 0 by design: its clamp is the deceleration, not a violation)
-        if status != "hold" and clamped.any() and np.abs(clamped).max() > LIMIT_TOLERANCE:
+        if status != "hold" and was_clamped and np.abs(clamped).max() > LIMIT_TOLERANCE:
             step_out = q_out - q_prev
             outside = JointPositionLimits.violation(q_out, robot.q_lower, robot.q_upper)
             too_fast = JointVelocityLimits.violation(step_out, robot.v_max, dt)
@@ -327,7 +334,7 @@ class SharedController:
             limit_violations = int(np.count_nonzero(outside > LIMIT_TOLERANCE))
             velocity_violations = int(np.count_nonzero(too_fast > LIMIT_TOLERANCE))
             acceleration_violations = int(np.count_nonzero(too_sudden > LIMIT_TOLERANCE))
-        if status == "ok" and not clamped.any():
+        if status == "ok" and not was_clamped:
             robot.wrapper.update_kinematics()  # the solver already wrote q_cmd into the model
         else:
             robot.set_q(q_cmd)
@@ -376,10 +383,8 @@ class SharedController:
         stats.limit_violations += limit_violations
         stats.velocity_violations += velocity_violations
         stats.acceleration_violations += acceleration_violations
-        if retarget.rejected_jump.any():
-            stats.rejected_jumps += int(retarget.rejected_jump.sum())
-        if retarget.relatched.any():
-            stats.relatches += int(retarget.relatched.sum())
+        stats.rejected_jumps += retarget.n_rejected
+        stats.relatches += retarget.n_relatched
         arbitration = decision.arbitration
         if arbitration is not None:
             stats.arbitration_solves += 1

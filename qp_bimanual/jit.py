@@ -10,7 +10,10 @@ A kernel is written as plain Python loops over NumPy arrays (floats, ints, bools
 
 ``@kernel`` compiles on the first call (numba ``njit``, cached on disk next to the
 source, so only the first process after an install pays the ~1 s per kernel). A kernel
-may call other kernels: they are compiled into it.
+may call other kernels, in its module or another: they are compiled into it. numba
+keys a cached kernel on its own source file only, so a kernel's cache stamp here also
+covers the files of every kernel it calls (else an edited callee in another file would
+run stale inside its caller's cached code).
 ``QP_BIMANUAL_NO_JIT=1`` runs every kernel as plain Python (for debugging; ~100× slower).
 """
 
@@ -58,5 +61,25 @@ class kernel:
                 fn = types.FunctionType(
                     fn.__code__, {**fn.__globals__, **callees}, fn.__name__, fn.__defaults__
                 )
-            self._dispatcher = numba.njit(cache=True, nogil=True)(fn)
+            dispatcher = numba.njit(cache=True, nogil=True)(fn)
+            if callees:
+                _stamp_with_callees(dispatcher, callees.values())
+            self._dispatcher = dispatcher
         return self._dispatcher
+
+
+def _stamp_with_callees(dispatcher: Any, callees: Any) -> None:
+    """Make ``dispatcher``'s cache stale whenever a callee's source changes: its index
+    stamp becomes (own stamp, callees' stamps), which numba compares on every load.
+    The stamp lives in numba's cache internals (``_cache._cache_file._source_stamp``,
+    numba 0.6x); where they differ, the kernel is not cached at all (compiled once a
+    process) rather than risk stale code."""
+    try:
+        cache_file = dispatcher._cache._cache_file
+        stamps = [cache_file._source_stamp]
+        stamps += [callee._cache._cache_file._source_stamp for callee in callees]
+        cache_file._source_stamp = tuple(stamps)
+    except AttributeError:
+        from numba.core.caching import NullCache
+
+        dispatcher._cache = NullCache()

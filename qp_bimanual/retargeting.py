@@ -84,6 +84,8 @@ class RetargetOutput:
     relatched: np.ndarray  # (2,) bool: re-latched after an invalid stretch
     valid: np.ndarray  # (2,) bool: the sample's hands that were used
     refused: bool  # a hand the frame marked valid had values no tracker gives
+    n_rejected: int = 0  # sides with a rejected jump (the arrays' counts, as ints)
+    n_relatched: int = 0  # sides re-latched
 
 
 class MimicryRetargeter:
@@ -232,4 +234,6 @@ class MimicryRetargeter:
             np.array(relatched),
             np.array(valid),
             refused,
+            rejected.count(True),
+            relatched.count(True),
         )

@@ -174,6 +174,21 @@ class ClearanceMonitor:
         self.minimum = float(self.distances[closest])
         return self.minimum
 
+    def measured(self, q: np.ndarray) -> bool:
+        """Whether the last update was at ``q``."""
+        return self._q is not None and q.tobytes() == self._q_key
+
+    def frame_poses(self, frame_ids: tuple[int, ...]) -> np.ndarray:
+        """(k, 4, 4) world poses of the model's frames ``frame_ids`` at the last
+        update's configuration, from the forward kinematics its distances already ran
+        (~1 µs a frame)."""
+        self._results_at_q()
+        pin, model, data = self.pin, self._model, self._data
+        out = np.empty((len(frame_ids), 4, 4))
+        for i, frame in enumerate(frame_ids):
+            out[i] = pin.updateFramePlacement(model, data, frame).homogeneous
+        return out
+
     def clearance_at(self, q: np.ndarray) -> float:
         """Exact minimum clearance [m] over all pairs at ``q`` (the last update's
         :attr:`distances` untouched)."""
@@ -219,13 +234,13 @@ class ClearanceMonitor:
         k = 0
         while True:
             k, failing = first_uncertified(
-                distances, measured_at, q, self.coefficients, path, k, floor
-            )
+                distances, measured_at, q, self.coefficients, path, k, floor,
+                q_full, self.robot.q_index,
+            )  # fmt: skip
             if k == len(path):
                 return True
-            q_full[self._q_cols] = path[k]
             pin.updateGeometryPlacements(model, data, collision, geometry_data, q_full)
-            for pair in np.flatnonzero(failing).tolist():
+            for pair in failing.tolist():
                 distance = pin.computeDistance(collision, geometry_data, pair).min_distance
                 if distance < floor:
                     return False
@@ -354,16 +369,19 @@ def first_uncertified(
     path: np.ndarray,
     start: int,
     floor: float,
+    q_full: np.ndarray,
+    q_index: np.ndarray,
 ) -> tuple[int, np.ndarray]:
     """The first tick k ≥ ``start`` of ``path`` (K, n) at which some pair's Lipschitz
-    bound d_ab − Σ_j c_ab,j |path_k,j − q_e,j| falls below ``floor`` [m], and which
-    pairs' bounds do there (K and none if no tick fails). Pair ab's ``distances`` entry
-    was measured at q_e = ``q`` where ``measured_at`` is −1, else at that tick of
-    ``path``."""
+    bound d_ab − Σ_j c_ab,j |path_k,j − q_e,j| falls below ``floor`` [m], and the
+    pairs whose bounds do there (K and none if no tick fails); that tick's
+    configuration is written into the model's ``q_full`` (controlled joint j at
+    ``q_index[j]``). Pair ab's ``distances`` entry was measured at q_e = ``q`` where
+    ``measured_at`` is −1, else at that tick of ``path``."""
     n_pairs, n = lipschitz.shape
-    failing = np.zeros(n_pairs, dtype=np.bool_)
+    failing = np.empty(n_pairs, dtype=np.int64)
     for k in range(start, len(path)):
-        any_failing = False
+        count = 0
         for p in range(n_pairs):
             origin = q if measured_at[p] < 0 else path[measured_at[p]]
             bound = distances[p]
@@ -371,11 +389,14 @@ def first_uncertified(
                 c = lipschitz[p, j]
                 if c != 0.0:
                     bound -= c * abs(path[k, j] - origin[j])
-            failing[p] = bound < floor
-            any_failing = any_failing or failing[p]
-        if any_failing:
-            return k, failing
-    return len(path), failing
+            if bound < floor:
+                failing[count] = p
+                count += 1
+        if count:
+            for j in range(n):
+                q_full[q_index[j]] = path[k, j]
+            return k, failing[:count]
+    return len(path), failing[:0]
 
 
 @kernel

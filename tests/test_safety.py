@@ -534,7 +534,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     the feature stream, the retargeter's map and the tracking errors) gives what its
     plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs and what
     the docstrings state)."""
-    from qp_bimanual.backends.qp import _half_spaces
+    from qp_bimanual.backends.qp import _collision_half_spaces, _half_spaces
     from qp_bimanual.classifier.lstm import _lstm_step, _vote_push
     from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
     from qp_bimanual.geometry import mapped_pose, pose_errors
@@ -582,8 +582,32 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
                 rng.normal(0, 0.1, (9, n)),
                 1,
                 0.01,
+                np.zeros(n + 7),
+                np.arange(n) + 7,
             ),
         ),
+        (
+            _collision_half_spaces,
+            (
+                rng.normal(0, 1, (6, n + 6)),
+                np.arange(n) + 6,
+                witness[0],
+                normals,
+                gaps,
+                np.arange(6),
+                support,
+                support,
+                np.abs(rng.normal(0, 1, (6, n))),
+                a_max,
+                lo,
+                hi,
+                dt,
+                *settings,
+                rng.normal(0, 1, n),
+                np.arange(n) + 7,
+                n + 7,
+            ),
+        ),  # fmt: skip
     ]
     # kernels that advance a state in place: results and the arrays they changed
     ring, total = rng.uniform(0, 1, (5, 7)), rng.uniform(0, 3, 7)

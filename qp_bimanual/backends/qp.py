@@ -198,20 +198,21 @@ class _CompiledPosture(_Compiled):
     ) -> None:
         super().__init__(name, make, remove)
         self.joint_names = joint_names
-        self.q_target: np.ndarray | None = None
+        self.q_target: bytes | None = None  # the target pushed to placo
 
     def update(self, spec: Posture) -> None:
         had_handle = self.handle
         self.configure(spec.priority, (spec.weight,))
         if self.handle is None:
             return
+        # bytes compare: a fifth of the cost of an array compare, on every tick
         if (
             self.handle is not had_handle
             or self.q_target is None
-            or (self.q_target != spec.q_target).any()
+            or self.q_target != np.asarray(spec.q_target, dtype=float).tobytes()
         ):
             self.handle.set_joints(dict(zip(self.joint_names, map(float, spec.q_target))))
-            self.q_target = np.array(spec.q_target, dtype=float)
+            self.q_target = np.asarray(spec.q_target, dtype=float).tobytes()
 
 
 class _CompiledVelocity(_Compiled):
@@ -251,6 +252,7 @@ class _CompiledFixedOffset(_Compiled):
         self.name, self.handle = name, None
         self.priority, self.weights, self.active = "", (), True
         self.relative, self.proxies, self.shapers = relative, proxies, shapers
+        self._off = False  # pushed as off (blend 0): nothing to do while it stays off
 
     def leaves(self) -> tuple[_Compiled, ...]:
         return (self.relative, *self.proxies)
@@ -260,9 +262,12 @@ class _CompiledFixedOffset(_Compiled):
         return self.relative.active and self.relative.priority in ("hard", "scaled")
 
     def update(self, spec: FixedOffset) -> None:
+        a, engaging = spec.blend, not spec.releasing
+        if a <= 0.0 and self._off:
+            return
+        self._off = a <= 0.0
         for leaf in self.leaves():
             leaf.active = True
-        a, engaging = spec.blend, not spec.releasing
         if a >= 1.0 and engaging and spec.priority in ("hard", "scaled"):
             self.relative.configure(spec.priority, (1.0, 1.0))
         else:
@@ -289,6 +294,7 @@ class _CompiledFixedOffset(_Compiled):
         for leaf in self.leaves():
             leaf.disable()
         self.active = False
+        self._off = False
 
 
 class _CompiledSelfCollision(_Compiled):
