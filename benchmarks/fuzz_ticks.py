@@ -16,14 +16,23 @@ of the controller's own counters:
 * exceptions out of ``step`` (counted; the loop goes on);
 * recovery: after every burst, the first tick at which both arms are engaged, valid
   and within 10 mm / 5° of their goals, and whether it comes within 0.5 s of valid
-  input. Ticks with an assistance mode engaged (the LSTM's choice: a hold keeps the
-  hand off its mimicry goal by design) do not count towards the wait. A burst not
-  recovered at 0.5 s is judged against what the robot can reach at all: IK iterated to
-  convergence from the current configuration on a separate model (placo: joint limits
-  and self-collision, no velocity or acceleration limits). If even that stays more than
-  10 mm / 5° from the goals (clutching and absorbed tracker jumps move the mapping, so
-  the stream's goals wander, out of reach at times), the burst is counted as
-  ``out_of_reach`` rather than ``not_recovered``.
+  input with goals the robot can reach (:class:`_RecoveryJudge`). The clock counts a
+  tick only when the hands are valid, no assistance mode is engaged (the LSTM's
+  choice: a hold keeps the hand off its mimicry goal by design) and the goals are
+  reachable by continuous motion: differential IK from that tick's configuration on a
+  separate model (placo: the controller's position and orientation weights, joint
+  limits, velocity limits at the tick, self-collision; no acceleration limits; 50
+  iterations, 0.5 s of motion at full speed) gets within 10 mm / 5° of them.
+  Clutching and absorbed tracker jumps move the mapping, so the stream's goals wander,
+  out of the workspace at times or behind a local minimum of the tracking error at
+  the joint limits; a robot cannot track there, and no controller can be late for it.
+  Reachability is only computed for waits that pass 0.5 s (every 5th tick of the
+  wait, each sample standing for its 5 ticks). Verdicts: ``recovered``;
+  ``not_recovered`` (more than 0.5 s of reachable goals, including waits cut short by
+  the next burst); ``out_of_reach`` (the next burst came before the goals had been
+  reachable for 0.5 s of a longer wait); ``interrupted`` (the next burst came first,
+  under 0.5 s counted). Of the recovered, ``recovered_after_unreachable`` counts those
+  on time only because unreachable ticks were not counted.
 
 Exit status 1 when any violation, exception or non-finite command occurred.
 """
@@ -46,15 +55,23 @@ SLACK = 1e-9  # [rad]
 
 
 class _Reach:
-    """Whether pose goals are reachable at all: placo IK iterated to convergence from a
-    configuration, on a model of its own (joint limits and placo's self-collision
-    constraint; no velocity or acceleration limits)."""
+    """Whether pose goals are reachable by continuous motion from a configuration: placo
+    differential IK on a model of its own (the controller's task weights, joint limits,
+    velocity limits at the controller's tick and placo's self-collision constraint; no
+    acceleration limits), iterated for the recovery time (0.5 s) of motion at full
+    speed.
 
-    ITERATIONS = 80
+    Steps as large as a tick's keep the reference local, like the controller: a goal
+    behind a local minimum of the tracking error under the joint limits (IK with
+    unbounded Newton steps can jump out of it; a robot moving continuously cannot) is
+    not one a controller can be late for."""
+
+    ITERATIONS = 50  # [ticks] of steps of at most v_max·dt: RECOVERY_TIME
 
     def __init__(self) -> None:
         import placo
 
+        from qp_bimanual.controller import ControllerConfig
         from qp_bimanual.hands import SIDES
         from qp_bimanual.robot import load_robot
 
@@ -62,10 +79,14 @@ class _Reach:
         self.solver = solver = placo.KinematicsSolver(robot.wrapper)
         solver.mask_fbase(True)
         solver.enable_joint_limits(True)
-        solver.enable_velocity_limits(False)
+        solver.enable_velocity_limits(True)
+        solver.dt = ControllerConfig().dt
         self.tasks = [solver.add_frame_task(robot.ee_frame(side), np.eye(4)) for side in SIDES]
+        # the controller's own trade-off of position against orientation: at the edge of
+        # the workspace a goal is reachable only as that objective's optimum reaches it
+        weights = ControllerConfig().weights
         for task in self.tasks:
-            task.configure("goal", "soft", 1.0, 0.1)
+            task.configure("goal", "soft", weights.position, weights.orientation)
         collisions = solver.add_avoid_self_collisions_constraint()
         collisions.self_collisions_margin = robot.description.self_collision.margin
         collisions.self_collisions_trigger = robot.description.self_collision.trigger
@@ -89,6 +110,45 @@ class _Reach:
         return bool(position.max() <= RECOVERED_POSITION and angle.max() <= RECOVERED_ANGLE)
 
 
+class _RecoveryJudge:
+    """The recovery clock of one wait after a burst (see the module docstring)."""
+
+    STRIDE = 5  # [ticks] reachability sampled every STRIDE ticks of a long wait
+
+    def __init__(self, reach: _Reach, deadline: int, kind: str, detail: dict) -> None:
+        self.reach, self.deadline, self.kind, self.detail = reach, deadline, kind, detail
+        self.history: list[tuple[np.ndarray, np.ndarray]] = []  # (q, goals) counted ticks
+        self.reachable: list[bool] = []  # per STRIDE samples of the history
+        self.waited = 0  # [ticks] counted (reachable as far as sampled)
+
+    def count(self, q: np.ndarray, T_world_goal: np.ndarray) -> None:
+        """One counted tick (hands valid, no mode engaged, not yet tracking)."""
+        self.history.append((q, T_world_goal))
+        if len(self.history) > self.deadline:
+            # a long wait: sample reachability over the history up to now
+            while len(self.reachable) * self.STRIDE < len(self.history):
+                q_k, goals = self.history[len(self.reachable) * self.STRIDE]
+                self.reachable.append(self.reach.reachable(q_k, goals))
+            self.waited = sum(
+                min(self.STRIDE, len(self.history) - i * self.STRIDE)
+                for i, ok in enumerate(self.reachable)
+                if ok
+            )
+        else:
+            self.waited = len(self.history)
+
+    def verdict(self, ended_by_burst: bool) -> str:
+        """The wait's verdict, as it ends by tracking or (``ended_by_burst``) not."""
+        if self.waited > self.deadline:
+            return "not_recovered"
+        if not ended_by_burst:
+            return "recovered"
+        return "out_of_reach" if len(self.history) > self.deadline else "interrupted"
+
+    def unreachable_ticks(self) -> int:
+        return len(self.history) - self.waited if len(self.history) > self.deadline else 0
+
+
 def _errors(command) -> dict:
     """Tracking errors of a command, for the diagnosis lists: [mm], [deg], [rad/s]."""
     d = command.diagnostics
@@ -96,6 +156,7 @@ def _errors(command) -> dict:
         "position_mm": [round(1e3 * e, 1) for e in d.position_error_m.tolist()],
         "angle_deg": [round(math.degrees(e), 1) for e in d.orientation_error_rad.tolist()],
         "max_speed_rad_s": round(float(np.abs(command.dq).max()), 2),
+        "clearance_mm": round(1e3 * d.clearance_m, 1),
         "mode": d.mode,
     }
 
@@ -128,6 +189,8 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "recovered": 0,
         "not_recovered": 0,
         "out_of_reach": 0,
+        "interrupted": 0,
+        "recovered_after_unreachable": 0,
     }
     reach = _Reach()
     bursts: dict[str, int] = {}
@@ -136,12 +199,25 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     min_clearance = math.inf
     violations: list[dict] = []  # the first clearance violations, for diagnosis
     late: list[dict] = []  # the first late recoveries, for diagnosis
-    late_detail: dict = {}
     q_prev, step_prev = controller.q.copy(), np.zeros(robot.n_joints)
-    waiting: tuple[str, int] | None = None  # burst kind, ticks since it ended
     deadline = int(round(RECOVERY_TIME / dt))  # [ticks]
-    out_of_reach: bool | None = None  # the waited-on goals out of reach at the deadline
+    judge: _RecoveryJudge | None = None  # the wait after the last burst, if any
     last_burst = None
+    unreachable_ticks = 0
+
+    def judged(judge: _RecoveryJudge, verdict: str, k: int) -> None:
+        nonlocal unreachable_ticks
+        counts[verdict] += 1
+        unreachable_ticks += judge.unreachable_ticks()
+        if verdict in ("recovered", "not_recovered"):
+            recovery_ticks.append(judge.waited)
+        if verdict == "recovered" and len(judge.history) > deadline:
+            counts["recovered_after_unreachable"] += 1  # on time only counting reachable
+        if verdict == "not_recovered":
+            failed_recoveries[judge.kind] = failed_recoveries.get(judge.kind, 0) + 1
+            if len(late) < 20:
+                late.append(dict(judge.detail, burst=judge.kind, judged_tick=k))
+
     t0 = time.perf_counter()
     for k, tick in enumerate(AdversarialStream(seed, dt).ticks(ticks)):
         if tick.clutch is not None:
@@ -189,45 +265,34 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         # recovery after each burst
         if tick.burst is not None:
             last_burst = tick.burst
-            waiting = None
+            if judge is not None:  # the next burst came first
+                judged(judge, judge.verdict(ended_by_burst=True), k)
+                judge = None
         if tick.burst_end:
             counts["bursts"] += 1
             bursts[last_burst] = bursts.get(last_burst, 0) + 1
-            waiting = (last_burst, 0)
-            out_of_reach = None
-            late_detail = {"burst_end_tick": k, "error_at_end": _errors(command)}
-        if waiting is not None:
-            kind, waited = waiting
+            judge = _RecoveryJudge(
+                reach, deadline, last_burst, {"burst_end_tick": k, "error_at_end": _errors(command)}
+            )
+        if judge is not None:
             d = command.diagnostics
+            valid = not d.invalid_hands.any()
             tracking = (
                 bool(command.engaged.all())
-                and not d.invalid_hands.any()
+                and valid
                 and float(d.position_error_m.max()) <= RECOVERED_POSITION
                 and float(d.orientation_error_rad.max()) <= RECOVERED_ANGLE
             )
-            if not tracking and waited > deadline and out_of_reach is None:
-                out_of_reach = not reach.reachable(q, command.T_world_goal)
-                late_detail["error_at_deadline"] = _errors(command)
             if tracking:
-                overdue = waited > deadline
-                verdict = "not_recovered" if overdue else "recovered"
-                if overdue and out_of_reach is True:
-                    verdict = "out_of_reach"
-                counts[verdict] += 1
-                recovery_ticks.append(waited)
-                if verdict == "not_recovered":
-                    failed_recoveries[kind] = failed_recoveries.get(kind, 0) + 1
-                    if len(late) < 20:
-                        late.append(dict(late_detail, burst=kind, recovered_tick=k))
-                waiting = None
-            elif d.mode is None and not d.invalid_hands.any():
-                waiting = (kind, waited + 1)
+                judged(judge, judge.verdict(ended_by_burst=False), k)
+                judge = None
+            elif d.mode is None and valid:
+                judge.count(q, np.array(command.T_world_goal))
+                if len(judge.history) == deadline + 1:
+                    judge.detail["error_at_deadline"] = _errors(command)
     wall = time.perf_counter() - t0
-    if waiting is not None:  # the run ended while waiting: judge what there was
-        overdue = waiting[1] > deadline
-        counts[
-            "recovered" if not overdue else "out_of_reach" if out_of_reach else "not_recovered"
-        ] += 1
+    if judge is not None:  # the run ended while waiting: judge what there was
+        judged(judge, judge.verdict(ended_by_burst=True), k)
     stats = controller.stats
     return {
         "seed": seed,
@@ -236,6 +301,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "bursts_by_kind": bursts,
         "failed_recoveries_by_kind": failed_recoveries,
         "recovery_ticks": recovery_ticks,
+        "unreachable_s": unreachable_ticks * dt,
         "first_clearance_violations": violations,
         "first_late_recoveries": late,
         "controller": {
