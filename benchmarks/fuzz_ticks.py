@@ -22,7 +22,9 @@ of the controller's own counters:
   reachable by continuous motion: differential IK from that tick's configuration on a
   separate model (placo: the controller's position and orientation weights, joint
   limits, velocity limits at the tick, self-collision; no acceleration limits; 50
-  iterations, 0.5 s of motion at full speed) gets within 10 mm / 5° of them.
+  iterations, 0.5 s of motion at full speed) gets within half the tolerance of them
+  (5 mm / 2.5°, ``REACH_SHARE``; the verdicts with the whole tolerance are reported
+  too, as ``verdicts_reach_share_1``).
   Clutching and absorbed tracker jumps move the mapping, so the stream's goals wander,
   out of the workspace at times or behind a local minimum of the tracking error at
   the joint limits; a robot cannot track there, and no controller can be late for it.
@@ -51,6 +53,11 @@ import numpy as np
 RECOVERY_TIME = 0.5  # [s]
 RECOVERED_POSITION = 0.010  # [m]
 RECOVERED_ANGLE = math.radians(5.0)  # [rad]
+# Goals count as reachable when the reference ends within this share of the tolerance
+# (5 mm / 2.5°): a goal the reference meets only at the edge of the tolerance lies at the
+# edge of the workspace or of the self-collision margin, where the controller's own
+# stand-off (a few mm beyond the margin) decides. Verdicts at share 1 are reported too.
+REACH_SHARE = 0.5  # [-]
 SLACK = 1e-9  # [rad]
 
 
@@ -92,7 +99,9 @@ class _Reach:
         collisions.self_collisions_trigger = robot.description.self_collision.trigger
         solver.add_regularization_task(1e-6)
 
-    def reachable(self, q: np.ndarray, T_world_goal: np.ndarray) -> bool:
+    def residual(self, q: np.ndarray, T_world_goal: np.ndarray) -> float:
+        """How far the reference ends from the goals, as a share of the recovery
+        tolerance: max(position / 10 mm, angle / 5°) over both arms (0: exactly)."""
         from qp_bimanual.geometry import pose_errors
 
         robot = self.robot
@@ -103,50 +112,51 @@ class _Reach:
             try:
                 self.solver.solve(True)
             except RuntimeError:  # placo's hard collision rows infeasible from q
-                return True  # unproven: the late recovery counts against the controller
+                return 0.0  # unproven: the wait counts against the controller
             robot.wrapper.update_kinematics()
         T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
         position, angle = pose_errors(T_ee, T_world_goal)
-        return bool(position.max() <= RECOVERED_POSITION and angle.max() <= RECOVERED_ANGLE)
+        return max(position.max() / RECOVERED_POSITION, angle.max() / RECOVERED_ANGLE)
 
 
 class _RecoveryJudge:
-    """The recovery clock of one wait after a burst (see the module docstring)."""
+    """The recovery clock of one wait after a burst (see the module docstring), for
+    each reach share: a counted tick's goals are reachable if the reference ends within
+    that share of the tolerance."""
 
     STRIDE = 5  # [ticks] reachability sampled every STRIDE ticks of a long wait
 
     def __init__(self, reach: _Reach, deadline: int, kind: str, detail: dict) -> None:
         self.reach, self.deadline, self.kind, self.detail = reach, deadline, kind, detail
         self.history: list[tuple[np.ndarray, np.ndarray]] = []  # (q, goals) counted ticks
-        self.reachable: list[bool] = []  # per STRIDE samples of the history
-        self.waited = 0  # [ticks] counted (reachable as far as sampled)
+        self.residuals: list[float] = []  # the reference's, per STRIDE samples
 
     def count(self, q: np.ndarray, T_world_goal: np.ndarray) -> None:
         """One counted tick (hands valid, no mode engaged, not yet tracking)."""
         self.history.append((q, T_world_goal))
         if len(self.history) > self.deadline:
             # a long wait: sample reachability over the history up to now
-            while len(self.reachable) * self.STRIDE < len(self.history):
-                q_k, goals = self.history[len(self.reachable) * self.STRIDE]
-                self.reachable.append(self.reach.reachable(q_k, goals))
-            self.waited = sum(
-                min(self.STRIDE, len(self.history) - i * self.STRIDE)
-                for i, ok in enumerate(self.reachable)
-                if ok
-            )
-        else:
-            self.waited = len(self.history)
+            while len(self.residuals) * self.STRIDE < len(self.history):
+                q_k, goals = self.history[len(self.residuals) * self.STRIDE]
+                self.residuals.append(self.reach.residual(q_k, goals))
 
-    def verdict(self, ended_by_burst: bool) -> str:
+    def waited(self, share: float) -> int:
+        """[ticks] counted with reachable goals (all, for a wait within the deadline)."""
+        if len(self.history) <= self.deadline:
+            return len(self.history)
+        return sum(
+            min(self.STRIDE, len(self.history) - i * self.STRIDE)
+            for i, residual in enumerate(self.residuals)
+            if residual <= share
+        )
+
+    def verdict(self, ended_by_burst: bool, share: float) -> str:
         """The wait's verdict, as it ends by tracking or (``ended_by_burst``) not."""
-        if self.waited > self.deadline:
+        if self.waited(share) > self.deadline:
             return "not_recovered"
         if not ended_by_burst:
             return "recovered"
         return "out_of_reach" if len(self.history) > self.deadline else "interrupted"
-
-    def unreachable_ticks(self) -> int:
-        return len(self.history) - self.waited if len(self.history) > self.deadline else 0
 
 
 def _errors(command) -> dict:
@@ -204,18 +214,22 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     judge: _RecoveryJudge | None = None  # the wait after the last burst, if any
     last_burst = None
     unreachable_ticks = 0
+    strict = dict.fromkeys(("recovered", "not_recovered", "out_of_reach", "interrupted"), 0)
 
-    def judged(judge: _RecoveryJudge, verdict: str, k: int) -> None:
+    def judged(judge: _RecoveryJudge, ended_by_burst: bool, k: int) -> None:
         nonlocal unreachable_ticks
+        verdict = judge.verdict(ended_by_burst, REACH_SHARE)
         counts[verdict] += 1
-        unreachable_ticks += judge.unreachable_ticks()
+        strict[judge.verdict(ended_by_burst, 1.0)] += 1
+        waited = judge.waited(REACH_SHARE)
+        unreachable_ticks += len(judge.history) - waited
         if verdict in ("recovered", "not_recovered"):
-            recovery_ticks.append(judge.waited)
+            recovery_ticks.append(waited)
         if verdict == "recovered" and len(judge.history) > deadline:
             counts["recovered_after_unreachable"] += 1  # on time only counting reachable
         if verdict == "not_recovered":
             failed_recoveries[judge.kind] = failed_recoveries.get(judge.kind, 0) + 1
-            if len(late) < 20:
+            if len(late) < 40:
                 late.append(dict(judge.detail, burst=judge.kind, judged_tick=k))
 
     t0 = time.perf_counter()
@@ -266,7 +280,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         if tick.burst is not None:
             last_burst = tick.burst
             if judge is not None:  # the next burst came first
-                judged(judge, judge.verdict(ended_by_burst=True), k)
+                judged(judge, True, k)
                 judge = None
         if tick.burst_end:
             counts["bursts"] += 1
@@ -284,7 +298,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
                 and float(d.orientation_error_rad.max()) <= RECOVERED_ANGLE
             )
             if tracking:
-                judged(judge, judge.verdict(ended_by_burst=False), k)
+                judged(judge, False, k)
                 judge = None
             elif d.mode is None and valid:
                 judge.count(q, np.array(command.T_world_goal))
@@ -292,7 +306,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
                     judge.detail["error_at_deadline"] = _errors(command)
     wall = time.perf_counter() - t0
     if judge is not None:  # the run ended while waiting: judge what there was
-        judged(judge, judge.verdict(ended_by_burst=True), k)
+        judged(judge, True, k)
     stats = controller.stats
     return {
         "seed": seed,
@@ -302,6 +316,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "failed_recoveries_by_kind": failed_recoveries,
         "recovery_ticks": recovery_ticks,
         "unreachable_s": unreachable_ticks * dt,
+        "verdicts_reach_share_1": strict,
         "first_clearance_violations": violations,
         "first_late_recoveries": late,
         "controller": {

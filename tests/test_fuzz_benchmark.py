@@ -22,21 +22,24 @@ def fuzz_ticks():
 
 
 class _Reach:
-    """Reachable from tick ``from_tick`` of the wait on (the tick is q[0])."""
+    """The reference meets the goals from tick ``from_tick`` of the wait on (the tick
+    is q[0]), and ends at ``edge`` of the tolerance before."""
 
-    def __init__(self, from_tick: float) -> None:
-        self.from_tick, self.calls = from_tick, 0
+    def __init__(self, from_tick: float, edge: float = 3.0) -> None:
+        self.from_tick, self.edge, self.calls = from_tick, edge, 0
 
-    def reachable(self, q: np.ndarray, goals: np.ndarray) -> bool:
+    def residual(self, q: np.ndarray, goals: np.ndarray) -> float:
         self.calls += 1
-        return bool(q[0] >= self.from_tick)
+        return 0.0 if q[0] >= self.from_tick else self.edge
 
 
-def _wait(fuzz_ticks, reach: _Reach, ticks: int, ended_by_burst: bool = False) -> str:
+def _wait(
+    fuzz_ticks, reach: _Reach, ticks: int, ended_by_burst: bool = False, share: float = 0.5
+) -> str:
     judge = fuzz_ticks._RecoveryJudge(reach, DEADLINE, "teleport", {})
     for k in range(ticks):
         judge.count(np.array([float(k)]), np.eye(4)[None])
-    return judge.verdict(ended_by_burst)
+    return judge.verdict(ended_by_burst, share)
 
 
 def test_a_wait_within_the_deadline_recovers_without_a_reach_query(fuzz_ticks) -> None:
@@ -59,3 +62,11 @@ def test_only_ticks_with_reachable_goals_count(fuzz_ticks) -> None:
     # the next burst comes before the goals were reachable for 0.5 s of a long wait
     assert _wait(fuzz_ticks, _Reach(from_tick=60), 100, ended_by_burst=True) == "out_of_reach"
     assert _wait(fuzz_ticks, _Reach(from_tick=0), 20, ended_by_burst=True) == "interrupted"
+
+
+def test_goals_the_reference_meets_only_at_the_edge_count_at_share_one(fuzz_ticks) -> None:
+    """A reference ending at 0.8 of the tolerance: unreachable at the default share
+    (half), reachable at share 1, where the same long wait is late."""
+    assert fuzz_ticks.REACH_SHARE == 0.5
+    assert _wait(fuzz_ticks, _Reach(from_tick=np.inf, edge=0.8), 60, True) == "out_of_reach"
+    assert _wait(fuzz_ticks, _Reach(np.inf, edge=0.8), 60, True, share=1.0) == "not_recovered"
