@@ -18,6 +18,7 @@ from typing import TextIO
 
 from qp_bimanual.errors import ConfigError, QPBimanualError, TrajectoryFileError
 from qp_bimanual.guards import (
+    MAX_GOAL_NOISE,
     check_input_file,
     check_output_dir,
     check_output_file,
@@ -239,6 +240,17 @@ def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
     )
 
 
+def _add_perturb_goals(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--perturb-goals",
+        type=_number(0.0, 1000.0 * MAX_GOAL_NOISE, "mm"),
+        default=0.0,
+        metavar="MM",
+        help="negative control: Gaussian noise of this RMS (mm, 3-D) on every engaged "
+        "arm's goal position, every tick, seeded by --seed (default 0: off)",
+    )
+
+
 def _add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--headless", action="store_true", help="no viewer; run faster than real time")
     p.add_argument("--record", metavar="HTML", help="write a self-contained HTML replay of the run")
@@ -269,6 +281,8 @@ def make_controller(args: argparse.Namespace):
         retarget=RetargetConfig(motion_scale=args.scale),
         backend=args.backend,
         groove=_groove_config(args),
+        goal_noise=getattr(args, "perturb_goals", 0.0) / 1000.0,
+        goal_noise_seed=getattr(args, "seed", 0),
     )
     config = condition_config(args.condition, parse_assist(args.assist), config)
     config = dataclasses.replace(
@@ -465,6 +479,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         raise ConfigError("--seeds and --jobs must be at least 1")
     extra = ["--robot", args.robot, "--switch-margin", str(args.switch_margin),
              "--mirror-coupling", str(args.mirror_coupling),
+             "--perturb-goals", str(args.perturb_goals),
              "--confidence-gate", args.confidence_gate]  # fmt: skip
     if args.model:
         extra += ["--model", args.model]
@@ -765,6 +780,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_output_options(run)
     run.add_argument("--seed", type=_SEED, default=0, help="simulated operator and motion seed")
     _add_mirror_coupling(run)
+    _add_perturb_goals(run)
     run.set_defaults(func=cmd_run)
 
     study = sub.add_parser(
@@ -793,6 +809,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_switch_margin(study)
     _add_confidence_gate(study)
     _add_mirror_coupling(study)
+    _add_perturb_goals(study)
     study.add_argument(
         "--json", metavar="PATH", help="write every run's measures as JSON ('-' = stdout)"
     )

@@ -44,6 +44,7 @@ from qp_bimanual.classifier.online import ActionClassifier
 from qp_bimanual.command import Command, TickDiagnostics
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import pose_errors
+from qp_bimanual.guards import MAX_GOAL_NOISE
 from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.policy import AssistanceConfig, AssistancePolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
@@ -88,6 +89,10 @@ class ControllerConfig:
             limit stays clear of self-collision until rest, else the braking step
             (:meth:`~qp_bimanual.safety.ClearanceMonitor.braking_path_clear`); off,
             only the QP's linearised rows keep pairs apart (for comparison).
+        goal_noise: a negative control for experiments [m]: every tick, each engaged
+            arm's mimicry goal position is offset by Gaussian noise of this RMS (3-D;
+            σ = goal_noise/√3 per axis), independently per tick and arm, before the
+            assistance policy; 0 (default) off. ``goal_noise_seed`` seeds it.
     """
 
     dt: float = 0.01  # [s]
@@ -103,6 +108,8 @@ class ControllerConfig:
     groove: GrooveConfig = field(default_factory=GrooveConfig)
     tracking_deceleration: tuple[float, float] = (3.0, 10.0)  # [m/s², rad/s²]
     braking_path_check: bool = True
+    goal_noise: float = 0.0  # [m] RMS, 3-D
+    goal_noise_seed: int = 0
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.dt) and 1e-4 <= self.dt <= 0.1):
@@ -113,6 +120,11 @@ class ControllerConfig:
             raise ConfigError(
                 "ControllerConfig.tracking_deceleration must be two decelerations > 0 "
                 f"(m/s², rad/s²), got {self.tracking_deceleration!r}"
+            )
+        if not (math.isfinite(self.goal_noise) and 0.0 <= self.goal_noise <= MAX_GOAL_NOISE):
+            raise ConfigError(
+                f"ControllerConfig.goal_noise must be in [0, {MAX_GOAL_NOISE}] m, "
+                f"got {self.goal_noise!r}"
             )
         if self.backend not in BACKENDS:
             raise ConfigError(
@@ -242,6 +254,7 @@ class SharedController:
         )
         self.hand_distance = 0.0  # [m, robot units] last valid operator hand distance
         self.tick = 0
+        self._goal_noise = np.random.default_rng([self.config.goal_noise_seed, 0x6E01])
         if self.classifier is not None:
             self.classifier.reset()
         if self.config.auto_engage:
@@ -290,6 +303,10 @@ class SharedController:
         if all_valid:
             p = frame.position
             self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
+        if self.config.goal_noise > 0.0:  # the negative control (the output is a copy)
+            sigma = self.config.goal_noise / math.sqrt(3.0)
+            noise = self._goal_noise.normal(0.0, sigma, (2, 3))
+            retarget.T_world_goal[:, :3, 3] += noise * retarget.engaged[:, None]
         t_retarget = clock()
 
         confidence = 1.0

@@ -40,6 +40,9 @@ MAX_SAMPLE_GAP_S = 60.0
 """[s] The longest gap allowed between consecutive samples of a trajectory file: a
 tracker outage that long is a new session (split the file there), and replaying it would
 be that many seconds of stale ticks."""
+MAX_GOAL_NOISE = 1.0
+"""[m] The largest goal noise of the negative control (``ControllerConfig.goal_noise``,
+``--perturb-goals`` in mm)."""
 MAX_ABS_TIME_S = 1e10
 """[s] The largest |t| of a sample (Unix time is ~1.7e9 s): beyond it float64 tick times
 lose microsecond resolution."""

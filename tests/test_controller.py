@@ -271,3 +271,33 @@ def test_unsafe_solver_output_is_counted_and_never_emitted(default_robot) -> Non
     assert np.all(command.q <= robot.q_upper) and np.all(command.q >= robot.q_lower)
     assert np.allclose(robot.get_q(), command.q)  # the model holds what was emitted
     assert controller.stats.velocity_violations == robot.n_joints
+
+
+def test_goal_noise_is_the_documented_negative_control(default_robot) -> None:
+    """``goal_noise`` offsets each engaged arm's goal by Gaussian noise of that RMS (3-D),
+    independently per tick, seeded; off it changes nothing; out of range it is refused
+    naming the value."""
+    from qp_bimanual.errors import ConfigError
+    from qp_bimanual.robot import load_robot
+
+    def goals(config: ControllerConfig, robot) -> np.ndarray:
+        controller = SharedController(robot, config)
+        out = []
+        for k in range(400):  # still hands: the noise-free goal stays put
+            out.append(controller.step(hand_frame(k * 0.01, REST_HANDS)).T_world_goal[:, :3, 3])
+        return np.array(out)
+
+    clean = goals(ControllerConfig(), default_robot)
+    noisy = goals(ControllerConfig(goal_noise=0.02, goal_noise_seed=3), load_robot("qpb-torso"))
+    again = goals(ControllerConfig(goal_noise=0.02, goal_noise_seed=3), load_robot("qpb-torso"))
+    offset = noisy - clean
+    rms = np.sqrt(np.mean(np.sum(offset**2, axis=2)))
+    assert rms == pytest.approx(0.02, rel=0.1)
+    # independent per tick: neighbouring ticks' offsets do not correlate
+    x = offset[:, 0, 0]
+    assert abs(np.corrcoef(x[1:], x[:-1])[0, 1]) < 0.15
+    np.testing.assert_array_equal(noisy, again)
+    np.testing.assert_allclose(clean, np.broadcast_to(clean[0], clean.shape), atol=1e-12)
+    for bad in (-0.01, math.nan, 2.0):
+        with pytest.raises(ConfigError, match="goal_noise"):
+            ControllerConfig(goal_noise=bad)

@@ -267,3 +267,35 @@ def test_scenario_labels_follow_the_labelling_standard(name) -> None:
         assert gap[-1] > gap.min() + 0.05, (name, "handover does not end apart", i)
         checked += 1
     assert checked > 0
+
+
+class _FrozenBackend:
+    """The robot frozen in place: every solve returns the configuration it starts from."""
+
+    def __init__(self, robot) -> None:
+        self.robot = robot
+
+    def solve(self, task_set, step_lower=None, step_upper=None, T_world_ee=None):
+        from qp_bimanual.backends.qp import QPResult
+
+        return QPResult(self.robot.get_q().copy(), "ok")
+
+    def reset(self) -> None:
+        pass
+
+
+@pytest.mark.parametrize("name", ["trash_bin", "open_bottle", "plates", "cups", "breakfast"])
+def test_a_frozen_robot_fails_every_sub_task(name) -> None:
+    """No scenario is scripted to its outcome: with the robot held at its start pose
+    (the operator, the classifier and the rules all running as usual, oracle labels
+    and every mode on) every sub-task fails."""
+    from qp_bimanual.cli import build_parser, execute_run, make_controller
+
+    args = build_parser().parse_args(["run", name, "--headless", "--classifier", "oracle"])
+    controller = make_controller(args)
+    controller.backend = _FrozenBackend(controller.robot)
+    q0 = controller.q.copy()
+    summary, result = execute_run(args, scenario_name=name, controller=controller)
+    np.testing.assert_array_equal(controller.q, q0)  # frozen indeed
+    assert summary.ticks > 100
+    assert result["success"] == 0, result["metrics"]
