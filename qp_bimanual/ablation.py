@@ -16,10 +16,12 @@ reports its false engagements (:class:`~qp_bimanual.assist_metrics.EngagementMet
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Sequence
 
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.runs import RunSpec
 
 TOLERANCE = 0.05  # relative: LSTM-assisted may be this much worse than unassisted
 FLOOR_MM = 0.5  # [mm] differences below this never fail a metric
@@ -42,24 +44,22 @@ def _median(assist: dict | None, family: str, key: str) -> float:
     return float(assist[family][key]["median"])
 
 
-def ablate_file(path: str, options: Sequence[str] = ()) -> dict:
-    """The three replays of one labelled file (``options``: extra ``replay`` options such
-    as ``--robot``, ``--model``, ``--confidence-gate``) and the per-metric verdicts."""
-    from qp_bimanual.cli import build_parser, execute_run
+def ablate_file(path: str, base: RunSpec | None = None) -> dict:
+    """The three replays of one labelled file (``base``: the settings they share, such as
+    the robot, the model, the confidence gate; default :class:`RunSpec`'s) and the
+    per-metric verdicts."""
     from qp_bimanual.input.sources import ReplaySource
     from qp_bimanual.input.trajectory_file import read_trajectory
+    from qp_bimanual.runs import build_controller, execute
 
+    base = base if base is not None else RunSpec()
     trajectory = read_trajectory(path)
     if trajectory.labels is None:
         raise ConfigError(f"{path}: ablate needs a labelled recording (a 'label' column)")
     runs = {}
     for name, condition, classifier in RUNS:
-        argv = ["replay", str(path), "--headless", "--condition", condition,
-                "--classifier", classifier, *options]  # fmt: skip
-        args = build_parser().parse_args(argv)
-        args.duration = None
-        source = ReplaySource(trajectory, max_sample_age=args.max_sample_age)
-        summary, _ = execute_run(args, source)
+        spec = base.replace(condition=condition, classifier=classifier)
+        summary, _ = execute(spec, build_controller(spec), ReplaySource(trajectory))
         runs[name] = {
             "assist_metrics": summary.assist_metrics,
             "engagements": summary.engagements,
@@ -81,15 +81,16 @@ def ablate_file(path: str, options: Sequence[str] = ()) -> dict:
     }
 
 
-def run_ablation(paths: Sequence[str], options: Sequence[str] = ()) -> dict:
+def run_ablation(paths: Sequence[str], base: RunSpec | None = None) -> dict:
     """:func:`ablate_file` on every file; ``ok`` when every metric of every file passes."""
     from qp_bimanual.classifier.dataset import trajectory_files
 
-    files = [ablate_file(str(p), options) for p in trajectory_files(paths)]
+    base = base if base is not None else RunSpec()
+    files = [ablate_file(str(p), base) for p in trajectory_files(paths)]
     return {
         "tolerance": TOLERANCE,
         "floor_mm": FLOOR_MM,
-        "options": list(options),
+        "run_spec": dataclasses.asdict(base),
         "files": files,
         "ok": all(f["ok"] for f in files),
     }

@@ -6,7 +6,6 @@ from __future__ import annotations
 import argparse
 import contextlib
 import contextvars
-import dataclasses
 import math
 import os
 import signal
@@ -26,6 +25,13 @@ from qp_bimanual.guards import (
     parse_float,
     parse_int,
     tick_count,
+)
+from qp_bimanual.runs import (
+    DEFAULT_CONFIDENCE_GATE,
+    RunSpec,
+    build_controller,
+    execute,
+    make_scenario,
 )
 
 # Bounds of the command-line numbers (argparse refuses anything else, NaN and inf
@@ -206,27 +212,12 @@ def _add_switch_margin(p: argparse.ArgumentParser) -> None:
 def _add_confidence_gate(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--confidence-gate",
-        default="0.6,0.5,0.8",
+        default=DEFAULT_CONFIDENCE_GATE,
         metavar="ENGAGE,RELEASE,FULL",
         help="a recognised mode engages at calibrated probability >= ENGAGE, releases "
         "below RELEASE and reaches full weight at FULL (default 0.6,0.5,0.8; 'off': engage "
         "on every recognition at full weight)",
     )
-
-
-def confidence_gate(text: str):
-    """The :class:`~qp_bimanual.policy.ConfidenceGate` of a ``--confidence-gate`` value."""
-    from qp_bimanual.policy import ConfidenceGate
-
-    if text.strip().lower() == "off":
-        return ConfidenceGate.off()
-    try:
-        engage, release, full = (parse_float(x) for x in text.split(","))
-    except ValueError:
-        raise ConfigError(
-            f"--confidence-gate: expected 'off' or three numbers ENGAGE,RELEASE,FULL, got {text!r}"
-        ) from None
-    return ConfidenceGate(engage=engage, release=release, full=full)
 
 
 def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
@@ -265,38 +256,7 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
 
 def make_controller(args: argparse.Namespace):
     """The shared controller (and classifier) the run options ask for."""
-    from qp_bimanual.classifier import ActionClassifier
-    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
-    from qp_bimanual.conditions import condition_config, parse_assist
-    from qp_bimanual.controller import ControllerConfig, SharedController
-    from qp_bimanual.retargeting import RetargetConfig
-    from qp_bimanual.robot import load_robot
-
-    robot = load_robot(args.robot)
-    config = ControllerConfig(
-        dt=args.dt,
-        self_collision={"auto": None, "on": True, "off": False}[args.self_collision],
-        self_collision_margin=args.collision_margin,
-        self_collision_trigger=args.collision_trigger,
-        retarget=RetargetConfig(motion_scale=args.scale),
-        backend=args.backend,
-        groove=_groove_config(args),
-        goal_noise=getattr(args, "perturb_goals", 0.0) / 1000.0,
-        goal_noise_seed=getattr(args, "seed", 0),
-    )
-    config = condition_config(args.condition, parse_assist(args.assist), config)
-    config = dataclasses.replace(
-        config,
-        assistance=dataclasses.replace(
-            config.assistance, confidence=confidence_gate(args.confidence_gate)
-        ),
-    )
-    # the classifier runs in every condition (its accuracy is reported), but only the
-    # assisted condition acts on it
-    classifier = None
-    if args.classifier == "lstm":
-        classifier = ActionClassifier.load(args.model or DEFAULT_MODEL, args.switch_margin)
-    return SharedController(robot, config, classifier)
+    return build_controller(RunSpec.from_args(args))
 
 
 def _run(
@@ -333,28 +293,14 @@ def execute_run(
     one built from ``args``), with the viewer / recorder the options ask for and
     ``extra_sinks``. Returns the run summary and, for a scenario, its report (the
     ``run`` command's JSON)."""
-    import dataclasses
-
-    from qp_bimanual.conditions import assist_text
     from qp_bimanual.recorder import RunRecorder
-    from qp_bimanual.session import run_session
 
-    controller = controller if controller is not None else make_controller(args)
+    spec = RunSpec.from_args(args)
+    controller = controller if controller is not None else build_controller(spec)
     sinks = []
     scenario = None
     if scenario_name is not None:
-        from qp_bimanual.scenarios import scenario_class
-
-        scenario = scenario_class(scenario_name)(
-            controller.T_world_ee,
-            controller.robot.description.R_world_tracking,
-            controller.retargeter.scale,
-            args.seed,
-            arms=controller.config.arm_sides,
-            mirror_coupling=args.mirror_coupling,
-        )
-        source = scenario.source()
-        sinks.append(scenario)  # before the viewer: it moves the objects the viewer draws
+        scenario = make_scenario(spec, controller, scenario_name)
     viewer = None
     if not args.headless or args.record:
         from qp_bimanual.viewer import MeshcatViewer
@@ -374,33 +320,24 @@ def execute_run(
             )
             sinks.append(recorder.open())
         sinks.extend(extra_sinks)
-        summary = run_session(
-            source,
+        summary, report = execute(
+            spec,
             controller,
+            source,
+            scenario=scenario,
             sinks=tuple(sinks),
             realtime=realtime and not args.headless,
             duration=getattr(args, "duration", None),
             progress=args.progress,
-            oracle_actions=args.classifier == "oracle",
         )
     finally:
         if recorder is not None:
             recorder.close()
-    summary = dataclasses.replace(
-        summary,
-        condition=args.condition,
-        assist=assist_text(controller.config.assistance.enabled),
-        classifier=args.classifier,
-    )
     if viewer is not None:
         html = viewer.close()
         if html is not None:
             print(f"HTML replay written to {html}", file=sys.stderr)
-    if scenario is None:
-        return summary, None
-    from qp_bimanual.scenarios import report
-
-    return summary, report(scenario, summary, args.seed)
+    return summary, report
 
 
 # With ``--json -`` the command's own stdout is redirected to stderr (so that meshcat's
@@ -477,16 +414,17 @@ def cmd_study(args: argparse.Namespace) -> int:
     scenario_class(args.name)  # a clear error before any worker starts
     if args.seeds < 1 or args.jobs < 1:
         raise ConfigError("--seeds and --jobs must be at least 1")
-    extra = ["--robot", args.robot, "--switch-margin", str(args.switch_margin),
-             "--mirror-coupling", str(args.mirror_coupling),
-             "--perturb-goals", str(args.perturb_goals),
-             "--confidence-gate", args.confidence_gate]  # fmt: skip
-    if args.model:
-        extra += ["--model", args.model]
-    if args.scale is not None:
-        extra += ["--scale", str(args.scale)]
+    base = RunSpec(
+        robot=args.robot,
+        model=args.model,
+        switch_margin=args.switch_margin,
+        confidence_gate=args.confidence_gate,
+        scale=args.scale,
+        mirror_coupling=args.mirror_coupling,
+        perturb_goals=args.perturb_goals,
+    )
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    study = run_study(args.name, seeds, tuple(args.classifier), args.jobs, tuple(extra))
+    study = run_study(args.name, seeds, tuple(args.classifier), args.jobs, base)
     _emit(args.json, json_text(study), markdown(study))
     return 0
 
@@ -527,11 +465,13 @@ def cmd_replay(args: argparse.Namespace) -> int:
 def cmd_ablate(args: argparse.Namespace) -> int:
     from qp_bimanual.ablation import markdown, run_ablation
 
-    options = ["--robot", args.robot, "--confidence-gate", args.confidence_gate,
-               "--switch-margin", str(args.switch_margin)]  # fmt: skip
-    if args.model:
-        options += ["--model", args.model]
-    result = run_ablation(args.paths, options)
+    base = RunSpec(
+        robot=args.robot,
+        model=args.model,
+        switch_margin=args.switch_margin,
+        confidence_gate=args.confidence_gate,
+    )
+    result = run_ablation(args.paths, base)
     _emit(args.json, json_text(result), markdown(result))
     return 0 if result["ok"] else 1
 

@@ -117,8 +117,8 @@ def run_compare(
 ) -> dict:
     """Run every backend on every scenario × seed; see the module docstring. Returns
     ``{"backends": {label: {...}}, "meta": {...}}``."""
-    from qp_bimanual.cli import build_parser, execute_run, make_controller
     from qp_bimanual.robot import load_robot
+    from qp_bimanual.runs import RunSpec, build_controller, run_scenario
     from qp_bimanual.scenarios import scenario_class
 
     if seeds < 1:
@@ -136,15 +136,11 @@ def run_compare(
         holds = capped = solves = 0
         for name in scenarios:
             for seed in range(seeds):
-                argv = ["run", name, "--headless", "--robot", robot, "--seed", str(seed),
-                        "--classifier", classifier, "--backend", backend,
-                        "--groove-solver", solver, "--groove-variant", variant]  # fmt: skip
-                args = build_parser().parse_args(argv)
-                controller = make_controller(args)
+                spec = RunSpec(robot=robot, seed=seed, classifier=classifier, backend=backend,
+                               groove_solver=solver, groove_variant=variant)  # fmt: skip
+                controller = build_controller(spec)
                 trace = _Trace()
-                summary, report = execute_run(
-                    args, scenario_name=name, controller=controller, extra_sinks=(trace,)
-                )
+                summary, report = run_scenario(spec, name, controller=controller, sinks=(trace,))
                 stats = getattr(controller.backend, "stats", None)  # the groove backend's
                 if stats is not None:
                     holds, capped = holds + stats.holds, capped + stats.capped

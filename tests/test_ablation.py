@@ -12,6 +12,7 @@ from qp_bimanual.assist_metrics import EngagementMetrics
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
 from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
+from qp_bimanual.runs import RunSpec
 
 
 def _mode_of(label: str) -> str | None:
@@ -51,7 +52,7 @@ def test_ablation_replays_unassisted_lstm_and_oracle(tmp_path) -> None:
     trajectory = SimulatedOperator(style, 4).generate(20.0, 100.0)
     path = tmp_path / "op.csv"
     write_trajectory(path, trajectory)
-    result = ablate_file(str(path), ["--robot", "qpb-torso"])
+    result = ablate_file(str(path), RunSpec(robot="qpb-torso"))
     assert result["metrics"], "a 20 s simulated operator exercises at least one mode"
     for m in result["metrics"].values():
         assert set(m) >= {"unassisted", "lstm", "oracle", "limit", "ok"}

@@ -309,7 +309,8 @@ def test_policy_engages_only_with_confidence_and_scales_the_weight(default_robot
 def test_confidence_gate_option_is_parsed_and_checked() -> None:
     """``--confidence-gate`` takes 'off' or ENGAGE,RELEASE,FULL; anything else is a
     clear error (exit 2 from the command line)."""
-    from qp_bimanual.cli import confidence_gate, main
+    from qp_bimanual.cli import main
+    from qp_bimanual.runs import confidence_gate
 
     assert confidence_gate("0.7,0.55,0.9") == ConfidenceGate(0.7, 0.55, 0.9)
     assert confidence_gate("off") == ConfidenceGate.off()

@@ -289,13 +289,13 @@ def test_a_frozen_robot_fails_every_sub_task(name) -> None:
     """No scenario is scripted to its outcome: with the robot held at its start pose
     (the operator, the classifier and the rules all running as usual, oracle labels
     and every mode on) every sub-task fails."""
-    from qp_bimanual.cli import build_parser, execute_run, make_controller
+    from qp_bimanual.runs import RunSpec, build_controller, run_scenario
 
-    args = build_parser().parse_args(["run", name, "--headless", "--classifier", "oracle"])
-    controller = make_controller(args)
+    spec = RunSpec(classifier="oracle")
+    controller = build_controller(spec)
     controller.backend = _FrozenBackend(controller.robot)
     q0 = controller.q.copy()
-    summary, result = execute_run(args, scenario_name=name, controller=controller)
+    summary, result = run_scenario(spec, name, controller=controller)
     np.testing.assert_array_equal(controller.q, q0)  # frozen indeed
     assert summary.ticks > 100
     assert result["success"] == 0, result["metrics"]

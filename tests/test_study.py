@@ -8,19 +8,23 @@ import json
 import pytest
 
 from qp_bimanual.cli import main
+from qp_bimanual.runs import RunSpec
 from qp_bimanual.scenarios.study import run_one, study_cells, summarise
 
 
 def test_cells_are_the_papers_conditions() -> None:
     assert [c.name for c in study_cells("breakfast")] == ["single-arm", "unassisted", "assisted"]
     cells = study_cells("trash_bin")
-    assert [c.options for c in cells] == [
-        ("--assist", "none"),
-        ("--assist", "fixed_offset"),
-        ("--assist", "all,-fixed_offset"),
-        ("--assist", "all"),
+    assert [c.spec(RunSpec()).assist for c in cells] == [
+        "none",
+        "fixed_offset",
+        "all,-fixed_offset",
+        "all",
     ]
     assert cells[1].name == "only fixed_offset"
+    assert [c.spec(RunSpec()).condition for c in study_cells("breakfast")] == [
+        "single-arm", "unassisted", "assisted",
+    ]  # fmt: skip
 
 
 def test_trash_bin_study_in_worker_processes_matches_single_runs(capsys) -> None:
@@ -33,7 +37,7 @@ def test_trash_bin_study_in_worker_processes_matches_single_runs(capsys) -> None
     by_cell = {c["cell"]: c for c in study["cells"]}
     assert by_cell["all off"]["summary"]["successes"] == 0
     assert by_cell["only fixed_offset"]["summary"]["successes"] == 1
-    alone = run_one(["trash_bin", "--assist", "fixed_offset", "--classifier", "oracle"])
+    alone = run_one(RunSpec(assist="fixed_offset", classifier="oracle"), "trash_bin")
     assert by_cell["only fixed_offset"]["runs"][0]["score"] == alone["score"]
     assert main(["study", "trash_bin", "--seeds", "0"]) == 2
     assert "--seeds" in capsys.readouterr().err

@@ -5,8 +5,9 @@
   target mode on, all but the target on, all on.
 * Study 1 (``breakfast``) has three: ``single-arm``, ``unassisted``, ``assisted``.
 
-Each run is exactly the ``run`` command (same parser, same code path) with ``--headless``,
-the cell's options and ``--seed``; runs go to ``jobs`` worker processes. The operators
+Each run is exactly the ``run`` command's (one :class:`~qp_bimanual.runs.RunSpec`, the
+same code path, headless) with the cell's settings and the seed; runs go to ``jobs``
+worker processes. The operators
 are simulated: the table is a simulated study, never a human-subject result.
 """
 
@@ -19,14 +20,19 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.runs import RunSpec, run_scenario
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One condition of a study: its row name and the ``run`` options that make it."""
+    """One condition of a study: its row name and the run settings that make it."""
 
     name: str
-    options: tuple[str, ...]
+    changes: tuple[tuple[str, str], ...]  # (RunSpec field, value)
+
+    def spec(self, base: RunSpec) -> RunSpec:
+        """``base`` in this cell."""
+        return base.replace(**dict(self.changes))
 
 
 def study_cells(scenario: str) -> tuple[Cell, ...]:
@@ -35,21 +41,19 @@ def study_cells(scenario: str) -> tuple[Cell, ...]:
 
     target = scenario_class(scenario).target_mode
     if target is None:
-        return tuple(Cell(c, ("--condition", c)) for c in ("single-arm", "unassisted", "assisted"))
+        return tuple(Cell(c, (("condition", c),)) for c in ("single-arm", "unassisted", "assisted"))
     return (
-        Cell("all off", ("--assist", "none")),
-        Cell(f"only {target}", ("--assist", target)),
-        Cell(f"all but {target}", ("--assist", f"all,-{target}")),
-        Cell("all on", ("--assist", "all")),
+        Cell("all off", (("assist", "none"),)),
+        Cell(f"only {target}", (("assist", target),)),
+        Cell(f"all but {target}", (("assist", f"all,-{target}"),)),
+        Cell("all on", (("assist", "all"),)),
     )
 
 
-def run_one(argv: list[str]) -> dict:
-    """One headless ``qp-bimanual run`` (``argv`` after ``run``); its JSON report."""
-    from qp_bimanual.cli import build_parser, execute_run
-
-    args = build_parser().parse_args(["run", *argv, "--headless"])
-    return execute_run(args, scenario_name=args.name)[1]
+def run_one(spec: RunSpec, scenario: str) -> dict:
+    """One headless run of ``scenario`` (exactly what ``qp-bimanual run`` does); its JSON
+    report."""
+    return run_scenario(spec, scenario)[1]
 
 
 def run_study(
@@ -57,27 +61,28 @@ def run_study(
     seeds: list[int],
     classifiers: tuple[str, ...] = ("lstm", "oracle"),
     jobs: int = 1,
-    extra: tuple[str, ...] = (),
+    base: RunSpec | None = None,
 ) -> dict:
-    """Every cell × classifier × seed of ``scenario``'s study. ``extra``: further
-    ``run`` options for every run (``--robot``, ``--switch-margin``...).
+    """Every cell × classifier × seed of ``scenario``'s study. ``base``: the settings
+    every run shares (robot, model, mirror coupling, ...; default :class:`RunSpec`'s);
+    each cell then sets its condition or modes, the classifier and the seed.
 
     Returns ``{"scenario", "seeds", "cells": [{"cell", "classifier", "runs": [...],
     "summary": {...}}]}`` with each run's report trimmed to its measures."""
     if not seeds:
         raise ConfigError("a study needs at least one seed")
+    base = base if base is not None else RunSpec()
     cells = study_cells(scenario)
     plan = [(cell, clf) for cell in cells for clf in classifiers]
-    argvs = [
-        [scenario, *cell.options, "--classifier", clf, "--seed", str(seed), *extra]
-        for cell, clf in plan
-        for seed in seeds
+    specs = [
+        cell.spec(base).replace(classifier=clf, seed=seed) for cell, clf in plan for seed in seeds
     ]
+    names = [scenario] * len(specs)
     if jobs > 1:  # spawned workers: nothing (threads, solver state) is inherited
         with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            reports = list(pool.map(run_one, argvs))
+            reports = list(pool.map(run_one, specs, names))
     else:
-        reports = [run_one(argv) for argv in argvs]
+        reports = [run_one(spec, name) for spec, name in zip(specs, names)]
     out = []
     for k, (cell, clf) in enumerate(plan):
         runs = [_trim(r) for r in reports[k * len(seeds) : (k + 1) * len(seeds)]]
