@@ -254,11 +254,6 @@ def _add_output_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--progress", action="store_true", help="show a progress bar")
 
 
-def make_controller(args: argparse.Namespace):
-    """The shared controller (and classifier) the run options ask for."""
-    return build_controller(RunSpec.from_args(args))
-
-
 def _run(
     args: argparse.Namespace,
     source=None,
@@ -286,17 +281,15 @@ def execute_run(
     realtime: bool = False,
     meta: dict | None = None,
     scenario_name: str | None = None,
-    controller=None,
-    extra_sinks: tuple = (),
 ):
-    """Run ``source`` (or the scenario ``scenario_name``) through ``controller`` (default:
-    one built from ``args``), with the viewer / recorder the options ask for and
-    ``extra_sinks``. Returns the run summary and, for a scenario, its report (the
-    ``run`` command's JSON)."""
+    """Run ``source`` (or the scenario ``scenario_name``) as the options ask
+    (:class:`~qp_bimanual.runs.RunSpec`), with the viewer / recorder they ask for.
+    Returns the run summary and, for a scenario, its report (the ``run`` command's
+    JSON)."""
     from qp_bimanual.recorder import RunRecorder
 
     spec = RunSpec.from_args(args)
-    controller = controller if controller is not None else build_controller(spec)
+    controller = build_controller(spec)
     sinks = []
     scenario = None
     if scenario_name is not None:
@@ -319,7 +312,6 @@ def execute_run(
                 {"robot": controller.robot.name, "dt": controller.config.dt, **(meta or {})},
             )
             sinks.append(recorder.open())
-        sinks.extend(extra_sinks)
         summary, report = execute(
             spec,
             controller,
