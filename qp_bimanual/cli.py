@@ -226,8 +226,9 @@ def _add_mirror_coupling(p: argparse.ArgumentParser) -> None:
         type=_number(0.0, 1.0),
         default=0.0,
         metavar="K",
-        help="the simulated operator's holding hand makes this fraction of the working "
-        "hand's motion too, mirrored (sympathetic movement; default 0: a still hand)",
+        help="whenever the simulated operator keeps one hand still while the other works, "
+        "the still hand makes this fraction of the working hand's motion too, mirrored "
+        "(sympathetic movement; default 0: a still hand)",
     )
 
 

@@ -413,23 +413,41 @@ def test_generate_arguments_are_validated() -> None:
         GeneratorConfig(rest_forward=(0.05, 0.3))
 
 
-def _holding_script(k: float):
+def _holding_script(k: float, label: str = "left_hand_fixed", both: bool = False):
     from qp_bimanual.input import GeneratorConfig, OperatorStyle, TaskOperator
 
     config = GeneratorConfig(workspace_min=(0.05, -0.85, 0.6), workspace_max=(0.9, 0.85, 1.7))
     style = OperatorStyle.sample(np.random.default_rng(3), config)
     op = TaskOperator(style, seed=3, config=config, mirror_coupling=k)
     op.hold(0.5)
-    work = op.position[Side.RIGHT]
-    op.move({Side.RIGHT: work + [0.10, 0.0, 0.08]}, label="left_hand_fixed", kind="work")
+    work, rest = op.position[Side.RIGHT], op.position[Side.LEFT]
+    targets = {Side.RIGHT: work + [0.10, 0.0, 0.08]}
+    if both:
+        targets[Side.LEFT] = rest + [0.0, 0.0, 0.02]
+    op.move(targets, label=label, kind="work")
     op.move({Side.RIGHT: work + [0.10, 0.0, 0.0]}, kind="away")
     op.hold(1.0)
     return op.plan(), op.generate(100.0)
 
 
+def test_mirror_coupling_follows_the_motor_plan_not_the_labels() -> None:
+    """The disturbance acts wherever one hand stays still while the other moves: the
+    same motion labelled ``null`` instead of a hold is disturbed the same, sample for
+    sample; a move of both hands adds none (the second, one-handed move still does)."""
+    _, as_hold = _holding_script(0.2)
+    _, as_null = _holding_script(0.2, label="null")
+    np.testing.assert_array_equal(as_hold.position, as_null.position)
+    plan, both_still = _holding_script(0.0, both=True)
+    _, both_coupled = _holding_script(0.2, both=True)
+    work = next(seg for seg in plan if seg.kind == "work")
+    during = both_still.t < work.end
+    np.testing.assert_array_equal(both_coupled.position[during], both_still.position[during])
+    assert np.abs(both_coupled.position[~during] - both_still.position[~during]).max() > 0.005
+
+
 def test_mirror_coupling_moves_the_holding_hand_with_the_working_one() -> None:
-    """With k > 0 the held hand moves by k·M·(working hand's displacement) during the
-    hold (M mirrors y), on top of the same tremor as with k = 0, and fades back
+    """With k > 0 the still hand moves by k·M·(working hand's displacement) while the
+    other works (M mirrors y), on top of the same tremor as with k = 0, and fades back
     without a jump after it; k = 0 leaves the trajectory as it was."""
     plan, still = _holding_script(0.0)
     _, coupled = _holding_script(0.2)
@@ -449,3 +467,21 @@ def test_mirror_coupling_moves_the_holding_hand_with_the_working_one() -> None:
     style = OperatorStyle.sample(np.random.default_rng(0), GeneratorConfig())
     with pytest.raises(ConfigError, match="mirror_coupling must be in"):
         TaskOperator(style, 0, mirror_coupling=1.5)
+
+
+def test_a_mirror_offset_fades_when_the_other_hand_starts_its_own_run() -> None:
+    """One hand works, then at once the other: the first still hand's offset still fades
+    out instead of snapping back (a snap would read as a tracker jump and re-latch)."""
+    from qp_bimanual.input import GeneratorConfig, OperatorStyle, TaskOperator
+
+    config = GeneratorConfig(workspace_min=(0.05, -0.85, 0.6), workspace_max=(0.9, 0.85, 1.7))
+    style = OperatorStyle.sample(np.random.default_rng(5), config)
+    op = TaskOperator(style, seed=5, config=config, mirror_coupling=0.3)
+    op.hold(0.3)
+    left, right = op.position[Side.LEFT], op.position[Side.RIGHT]
+    op.move({Side.LEFT: left + [0.25, 0.05, 0.1]}, pause=0.0)
+    op.move({Side.RIGHT: right + [0.25, -0.05, 0.1]})
+    op.hold(1.0)
+    trajectory = op.generate(100.0)
+    steps = np.linalg.norm(np.diff(trajectory.position, axis=0), axis=2)
+    assert steps.max() < 0.02  # [m] per 10 ms sample: nothing near a 4 m/s jump

@@ -1,24 +1,29 @@
-"""Sympathetic (mirror) movement of a holding hand, driven by a recording's labels.
+"""Sympathetic (mirror) movement of a still hand while the other one works.
 
 People holding an object still with one hand while the other works move the holding
 hand a little with the working one, mirrored about the body's midline (mirror movements
 of healthy adults: Armatas, Summers & Bradshaw 1994; Cincotta & Ziemann 2008). During a
-run of ``<held>_hand_fixed`` samples the held hand is displaced by
+run in which one hand stays still while the other works, the still hand is displaced by
 
     Δp_held(t) = k · M · (p_work(t) − p_work(t_start)),   M = diag(1, −1, 1)
 
 (the working hand's displacement since the run began, mirrored about the sagittal x–z
 plane of the tracking frame), and after the run the offset fades out linearly over
-:data:`MIRROR_FADE`. The scenarios' operator uses it as a disturbance
-(``--mirror-coupling``), and training augmentation uses it so that a holding hand need
-not be perfectly still to be recognised.
+:data:`MIRROR_FADE`. The scenarios' operator applies it wherever its motor plan keeps
+one hand still while the other moves (:func:`add_mirror_movement_during`, the
+``--mirror-coupling`` disturbance: never keyed on the labels the oracle reads), and
+training augmentation where a recording's labels mark a hold
+(:func:`add_mirror_movement`), so that a holding hand need not be perfectly still to be
+recognised.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
-from qp_bimanual.hands import SIDES
+from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.trajectory_file import HandTrajectory
 
 MIRROR_FADE = 0.5  # [s] a holding hand's mirror offset fades out over this after the hold
@@ -29,34 +34,61 @@ _HELD_OF = {f"{side.label}_hand_fixed": side for side in SIDES}
 def add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
     """Add the mirror movement of gain ``k`` (≥ 0) to ``trajectory``'s positions in place,
     at the runs its labels mark as ``<held>_hand_fixed`` (nothing without labels; a run
-    whose working hand has a non-finite position is left as it is)."""
-    labels, t, position = trajectory.labels, trajectory.t, trajectory.position
+    whose working hand has a non-finite position is left as it is). Training
+    augmentation uses this form: a recording knows its labels, not its motor plan."""
+    labels = trajectory.labels
     if labels is None or k == 0.0:
         return
-    offset = np.zeros((t.shape[0], 3))
-    held_by = np.full(t.shape[0], -1)
-    i, n = 0, t.shape[0]
+    runs: list[tuple[int, int, Side]] = []
+    i, n = 0, len(labels)
     while i < n:
         held = _HELD_OF.get(labels[i])
-        if held is None:
-            i += 1
-            continue
-        j = i
+        j = i + 1
         while j < n and labels[j] == labels[i]:
             j += 1
+        if held is not None:
+            runs.append((i, j, held))
+        i = j
+    _add_runs(trajectory, k, runs)
+
+
+def add_mirror_movement_during(
+    trajectory: HandTrajectory, k: float, spans: Sequence[tuple[float, float, Side]]
+) -> None:
+    """Add the mirror movement of gain ``k`` to ``trajectory``'s positions in place during
+    the time ``spans`` (start [s], end [s], the still hand) of a motor plan: wherever one
+    hand stays still while the other moves, whatever the recording's labels say.
+    Adjacent spans of the same still hand are one run (the offset builds on the working
+    hand's displacement since the run began)."""
+    if k == 0.0 or not spans:
+        return
+    t = trajectory.t
+    runs: list[tuple[int, int, Side]] = []
+    for start, end, held in sorted(spans, key=lambda span: span[0]):
+        i, j = int(np.searchsorted(t, start)), int(np.searchsorted(t, end))
+        if runs and runs[-1][2] == held and runs[-1][1] >= i:
+            runs[-1] = (runs[-1][0], max(j, runs[-1][1]), held)
+        elif j > i:
+            runs.append((i, j, held))
+    _add_runs(trajectory, k, runs)
+
+
+def _add_runs(trajectory: HandTrajectory, k: float, runs: list[tuple[int, int, Side]]) -> None:
+    """The mirror offset over sample runs [i, j) of a still hand, each faded out on that
+    hand over :data:`MIRROR_FADE` after the run (or until that hand's next run begins),
+    so that an offset never snaps back, also where the other hand's run starts at once."""
+    t, position = trajectory.t, trajectory.position
+    n = t.shape[0]
+    offset = np.zeros((n, 2, 3))
+    for r, (i, j, held) in enumerate(runs):
         work = position[i:j, held.other] - position[i, held.other]
         if not np.all(np.isfinite(work)):  # an invalid working hand: leave this run alone
-            i = j
             continue
-        offset[i:j] = k * _MIRROR * work
-        held_by[i:j] = held
-        # fade out after the run (until the next hold run begins)
-        end = j
-        while end < n and _HELD_OF.get(labels[end]) is None and t[end] - t[j - 1] < MIRROR_FADE:
-            offset[end] = offset[j - 1] * (1.0 - (t[end] - t[j - 1]) / MIRROR_FADE)
-            held_by[end] = held
+        offset[i:j, held] = k * _MIRROR * work
+        later = [start for start, _, side in runs[r + 1 :] if side == held]
+        stop = later[0] if later else n
+        end = j  # fade out after the run (until this hand's next run begins)
+        while end < stop and t[end] - t[j - 1] < MIRROR_FADE:
+            offset[end, held] = offset[j - 1, held] * (1.0 - (t[end] - t[j - 1]) / MIRROR_FADE)
             end += 1
-        i = j
-    for side in SIDES:
-        mask = held_by == side
-        position[mask, side] += offset[mask]
+    position += offset

@@ -71,7 +71,7 @@ from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.guards import tick_count
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.mirror_movement import add_mirror_movement
+from qp_bimanual.input.mirror_movement import add_mirror_movement_during
 from qp_bimanual.input.operator_dataset import MANIFEST_NAME, class_counts, write_operator_dataset
 from qp_bimanual.input.sources import ReplaySource
 from qp_bimanual.input.trajectory_file import HandTrajectory
@@ -1673,12 +1673,13 @@ class TaskOperator:
     and a corrective submovement removes ``correction`` of that error before the hands
     stop, as people correct a reach with visual feedback.
 
-    ``mirror_coupling`` k models sympathetic (mirror) movement of a holding hand: during
-    a run of ``<held>_hand_fixed`` segments the held hand also moves by
-    k·M·(p_work(t) − p_work(t_start)), the working hand's displacement since the run
-    began mirrored about the sagittal plane (M = diag(1, −1, 1), tracking frame), fading
-    out after the run (:mod:`qp_bimanual.input.mirror_movement`). k = 0 (default) is a
-    perfectly still holding hand (tremor and drift only).
+    ``mirror_coupling`` k models sympathetic (mirror) movement of a still hand: during
+    every run of moves that keep one hand still while the other moves (whatever their
+    labels) the still hand also moves by k·M·(p_work(t) − p_work(t_start)), the working
+    hand's displacement since the run began mirrored about the sagittal plane (M =
+    diag(1, −1, 1), tracking frame), fading out after the run
+    (:mod:`qp_bimanual.input.mirror_movement`). k = 0 (default) is a perfectly still
+    hand (tremor and drift only).
     """
 
     def __init__(
@@ -1703,6 +1704,8 @@ class TaskOperator:
             raise ConfigError(f"mirror_coupling must be in [0, 1], got {mirror_coupling!r}")
         self.aim_error, self.correction = aim_error, correction
         self.mirror_coupling = mirror_coupling
+        # (start [s], end [s], still hand) of every move that keeps one hand still
+        self._still_spans: list[tuple[float, float, Side]] = []
         self._planner = _Planner(style, self.config, self._rng(0))
         self.start_position = self._planner.pos.copy()  # (2, 3) [m] at t = 0
 
@@ -1763,7 +1766,11 @@ class TaskOperator:
                 moves.append(_Move(start, pl.rng.uniform(0.25, 0.4), fix, np.zeros(3)))
             plans[side] = _HandPlan(tuple(moves))
         end = max(plan.end for plan in plans) + pl._time(pause)
-        return self._emit(kind, label, end, _HandsMotion(tuple(plans)))
+        segment = self._emit(kind, label, end, _HandsMotion(tuple(plans)))
+        if len(targets) == 1:  # one hand works, the other stays: its mirror movement
+            (working,) = targets
+            self._still_spans.append((segment.start, segment.end, Side(working).other))
+        return segment
 
     def carry(
         self, moves: Sequence[tuple[np.ndarray, np.ndarray]], kind: str = "carry"
@@ -1806,7 +1813,7 @@ class TaskOperator:
         t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
         out = _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
         if self.mirror_coupling > 0.0:
-            add_mirror_movement(out, self.mirror_coupling)
+            add_mirror_movement_during(out, self.mirror_coupling, self._still_spans)
         return out
 
 

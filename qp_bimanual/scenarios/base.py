@@ -65,9 +65,9 @@ class Scenario(ABC):
         arms: the arms the operator controls (``(Side.RIGHT,)`` in the single-arm
             condition). A task with a one-handed strategy uses it when the left arm is
             not controlled; the others ignore it.
-        mirror_coupling: the operator's holding hand makes this fraction of the working
-            hand's motion too, mirrored (:class:`~qp_bimanual.input.TaskOperator`;
-            default 0: a still holding hand).
+        mirror_coupling: wherever the operator keeps one hand still while the other
+            works, the still hand makes this fraction of the working hand's motion too,
+            mirrored (:class:`~qp_bimanual.input.TaskOperator`; default 0: a still hand).
     """
 
     name: ClassVar[str]
