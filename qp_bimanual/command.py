@@ -93,6 +93,9 @@ class Command:
             for an invalid hand), for display.
         T_world_proxy: (4, 4) the fixed-offset object proxy frame while that mode is
             blended in, else None (for display).
+        grip: (2,) gripper commands, 0 (open) to 1 (closed): the operator's trigger
+            passed through for each controlled arm whose sample is valid; held where the
+            sample is invalid or its trigger unknown; open for an arm not controlled.
     """
 
     t: float
@@ -106,3 +109,4 @@ class Command:
     diagnostics: TickDiagnostics
     T_world_hand: np.ndarray | None = None
     T_world_proxy: np.ndarray | None = None
+    grip: np.ndarray | None = None

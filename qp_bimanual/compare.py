@@ -1,7 +1,8 @@
 """QP against groove loss, side by side (``qp-bimanual compare``).
 
-Every backend runs the same scenarios with the same seeds (the same simulated operator
-input, the same classifier) in one process, one after the other: the QP and each
+Every backend runs the same scenarios with the same seeds (the same simulated person
+and classifier; a scripted operator gives every backend the same input, a closed-loop
+one reacts to what each backend's robot does) in one process, one after the other: the QP and each
 groove solver × variant (:data:`BACKENDS`). Per backend, pooled over the runs:
 
 * ``tick_us`` median and p99 of the whole controller tick, and ``ratio_to_qp`` (the

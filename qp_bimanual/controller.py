@@ -224,6 +224,7 @@ class SharedController:
             else GrooveBackend(robot, config.dt, config.groove)
         )
         self._ee_frames = tuple((side, robot.ee_frame(side)) for side in SIDES)
+        self._controlled = np.array([side in config.arm_sides for side in SIDES])
         self._ee_frame_ids = tuple(
             robot.wrapper.model.getFrameId(robot.ee_frame(side)) for side in SIDES
         )
@@ -253,6 +254,7 @@ class SharedController:
             self.robot, self.config.weights, self.self_collision, self.config.assistance
         )
         self.hand_distance = 0.0  # [m, robot units] last valid operator hand distance
+        self.grip = np.zeros(2)  # [0 open .. 1 closed] the gripper commands, row Side
         self.tick = 0
         self._goal_noise = np.random.default_rng([self.config.goal_noise_seed, 0x6E01])
         if self.classifier is not None:
@@ -298,8 +300,14 @@ class SharedController:
             # as invalid (the classifier's features, the diagnostics, the recording)
             frame = HandFrame(
                 frame.t, frame.position, frame.quaternion, used, frame.label,
-                "non-finite or out-of-workspace values marked valid",
+                "non-finite or out-of-workspace values marked valid", frame.grip,
             )  # fmt: skip
+        if frame.grip is not None:
+            # the trigger drives the gripper of a controlled arm with a usable sample; an
+            # unknown (NaN) command or a lost hand keeps the gripper as it is, so a
+            # tracker dropout never drops a held object
+            update = used & self._controlled & np.isfinite(frame.grip)
+            self.grip = np.where(update, frame.grip, self.grip)
         if all_valid:
             p = frame.position
             self.hand_distance = self.retargeter.scale * math.dist(p[0].tolist(), p[1].tolist())
@@ -447,6 +455,7 @@ class SharedController:
             hand_frame=frame,
             diagnostics=diagnostics,
             T_world_hand=retarget.T_world_hand,
+            grip=self.grip.copy(),
             T_world_proxy=(
                 self.policy.fixed_offset.T_world_proxy.copy()
                 if "fixed_offset" in decision.blend

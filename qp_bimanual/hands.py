@@ -39,6 +39,18 @@ SIDES: tuple[Side, Side] = (Side.LEFT, Side.RIGHT)
 WORKSPACE_BOUND = 10.0  # [m]
 
 
+def clean_grip(grip: object) -> np.ndarray | None:
+    """(2,) gripper commands clipped to [0, 1], non-finite entries NaN (``None`` stays
+    ``None``: no trigger)."""
+    if grip is None:
+        return None
+    g = np.array(grip, dtype=float).reshape(2)
+    finite = np.isfinite(g)
+    g[finite] = np.clip(g[finite], 0.0, 1.0)
+    g[~finite] = np.nan
+    return g
+
+
 @dataclass(frozen=True, slots=True)
 class HandFrame:
     """Both hands at one instant.
@@ -51,6 +63,10 @@ class HandFrame:
             which holds that hand's last goal.
         label: ground-truth action label when the source knows it, else ``None``.
         invalid_reason: why a hand is invalid (``""`` when both are valid).
+        grip: (2,) the operator's gripper command per hand, 0 (open) to 1 (closed), as
+            a hand-held trigger gives it (SPEC §9), or ``None``: the source has no
+            trigger (grippers open). A NaN entry is an unknown command: the controller
+            keeps that gripper where it was.
     """
 
     t: float
@@ -59,6 +75,7 @@ class HandFrame:
     valid: np.ndarray
     label: str | None = None
     invalid_reason: str = ""
+    grip: np.ndarray | None = None
 
     @staticmethod
     def from_poses(
@@ -66,12 +83,15 @@ class HandFrame:
         position: np.ndarray,
         quaternion: np.ndarray,
         label: str | None = None,
+        grip: np.ndarray | None = None,
     ) -> HandFrame:
         """Build a frame, normalising quaternions and marking bad hands invalid.
 
         A hand is invalid when any of its values is NaN/Inf, a position coordinate is
         beyond :data:`WORKSPACE_BOUND`, or its quaternion has (near-)zero norm; its
-        arrays are kept as given so nothing is lost.
+        arrays are kept as given so nothing is lost. ``grip`` (2,) is clipped to [0, 1]
+        (a trigger cannot close a gripper further than closed); a non-finite entry stays
+        NaN (unknown).
         """
         position = np.array(position, dtype=float).reshape(2, 3)
         quaternion = np.array(quaternion, dtype=float).reshape(2, 4)
@@ -96,7 +116,9 @@ class HandFrame:
         if not math.isfinite(t):
             valid[:] = False
             reasons.append("non-finite time")
-        return HandFrame(t, position, quaternion, valid, label, "; ".join(reasons))
+        return HandFrame(
+            t, position, quaternion, valid, label, "; ".join(reasons), clean_grip(grip)
+        )
 
     @property
     def all_valid(self) -> bool:
@@ -105,7 +127,13 @@ class HandFrame:
     def invalidated(self, reason: str) -> HandFrame:
         """A copy with both hands marked invalid (e.g. stale tracker data)."""
         return HandFrame(
-            self.t, self.position, self.quaternion, np.zeros(2, dtype=bool), self.label, reason
+            self.t,
+            self.position,
+            self.quaternion,
+            np.zeros(2, dtype=bool),
+            self.label,
+            reason,
+            self.grip,
         )
 
 

@@ -2,7 +2,9 @@
 
 The first columns are exactly the SPEC section 9 hand-trajectory columns (``t`` = tick
 time, the tick's hand poses, ``nan`` for an invalid hand, ``label`` = the frame's label or
-``null``), so a recording is itself a valid hand-trajectory file. Then, in this order:
+``null``, ``left_grip`` / ``right_grip`` = the tick's gripper commands), so a recording is
+itself a valid hand-trajectory file that replays to the same gripper commands. Then, in
+this order:
 ``tick``; ``valid_<side>``, ``engaged_<side>`` (0/1); goal poses ``goal_<side>_<field>``
 and reached poses ``ee_<side>_<field>`` (robot world, m and quaternion x, y, z, w);
 ``q_<joint>`` (rad) and ``dq_<joint>`` (rad/s); diagnostics ``qp_status``, ``qp_error``,
@@ -10,7 +12,7 @@ and reached poses ``ee_<side>_<field>`` (robot world, m and quaternion x, y, z, 
 ``ori_err_<side>_rad``, ``rejected_jump_<side>`` (0/1), ``invalid_reason``; ``action``
 (the action the tick used) and ``mode`` (the engaged assistance mode, ``""`` for
 mimicry); ``us_<stage>`` (µs) per :data:`TIMED_STAGES`. Reading tolerates recordings of
-earlier versions without ``action``, ``mode`` or some ``us_<stage>`` columns.
+earlier versions without ``action``, ``mode``, the grip or some ``us_<stage>`` columns.
 
 Floats are written with ``repr`` (bit-exact round trip). Each row is flushed to the OS
 as soon as it is written (one ``write`` system call per tick), so a process killed at any
@@ -46,6 +48,7 @@ from qp_bimanual.geometry import matrix_to_quat
 from qp_bimanual.guards import check_input_file, json_text
 from qp_bimanual.hands import SIDES
 from qp_bimanual.input.trajectory_file import (
+    GRIP_COLUMNS,
     LABEL_COLUMN,
     REQUIRED_COLUMNS,
     HandTrajectory,
@@ -68,7 +71,7 @@ def meta_path_for(path: str | os.PathLike[str]) -> Path:
 
 def recording_columns(joint_names: Sequence[str]) -> tuple[str, ...]:
     """The header of a recording of ``joint_names`` (see the module docstring)."""
-    cols: list[str] = [*REQUIRED_COLUMNS, LABEL_COLUMN, "tick"]
+    cols: list[str] = [*REQUIRED_COLUMNS, LABEL_COLUMN, *GRIP_COLUMNS, "tick"]
     cols += [f"valid_{side.label}" for side in SIDES]
     cols += [f"engaged_{side.label}" for side in SIDES]
     cols += [*pose_columns("goal_"), *pose_columns("ee_")]
@@ -258,6 +261,8 @@ class RunRecorder:
                 floats += _NAN7
         cells = [repr(v) for v in floats]
         cells.append(label)
+        grip = np.zeros(2) if command.grip is None else command.grip
+        cells += [repr(float(g)) for g in grip]
         cells.append(str(int(d.tick)))
         cells += [str(int(bool(hf.valid[side]))) for side in SIDES]
         cells += [str(int(bool(command.engaged[side]))) for side in SIDES]
@@ -315,6 +320,7 @@ class Recording:
     tick: np.ndarray  # (N,) int
     hands: HandTrajectory
     labels: tuple[str, ...]
+    grip: np.ndarray  # (N, 2) gripper commands, 0 open .. 1 closed
     valid: np.ndarray  # (N, 2) bool
     engaged: np.ndarray  # (N, 2) bool
     goal_position: np.ndarray  # (N, 2, 3)
@@ -377,7 +383,9 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         joints = tuple(h[2:] for h in header if h.startswith("q_"))
     stages = [h[3:] for h in header if h.startswith("us_")]
     expected = [
-        c for c in recording_columns(joints) if not c.startswith("us_") and c not in _OPTIONAL_TEXT
+        c
+        for c in recording_columns(joints)
+        if not c.startswith("us_") and c not in _OPTIONAL_TEXT and c not in GRIP_COLUMNS
     ]
     missing = [c for c in expected if c not in cols]
     if missing:
@@ -422,6 +430,7 @@ def read_recording(path: str | os.PathLike[str]) -> Recording:
         tick=floats(["tick"])[:, 0].astype(np.int64),
         hands=hands,
         labels=tuple(NULL_LABEL if lab is None else lab for lab in hands.labels or ()),
+        grip=np.zeros((n, 2)) if hands.grip is None else hands.grip,
         valid=floats(sided("valid_{side}")) != 0.0,
         engaged=floats(sided("engaged_{side}")) != 0.0,
         goal_position=goal[:, :, :3].copy(),

@@ -157,8 +157,10 @@ def run_session(
 
     Ticks are at t₀ + k·dt; each tick takes the newest sample of the source (zero-order
     hold). ``realtime`` paces ticks to the wall clock (for a live viewer); otherwise the
-    loop runs as fast as it can. Tracking errors are taken over ticks where the arm is
-    engaged and its sample valid. ``oracle_actions``: the assistance mode follows the
+    loop runs as fast as it can. A source with a ``finished`` property (a closed-loop
+    operator whose task is done) ends the run at the first tick it is true. Tracking
+    errors are taken over ticks where the arm is engaged and its sample valid.
+    ``oracle_actions``: the assistance mode follows the
     input's ground-truth labels (``frame.label``; unlabelled samples are ``null``);
     otherwise the controller's classifier recognises the action (``null`` without one).
     """
@@ -187,6 +189,7 @@ def run_session(
 
         iterator = tqdm(iterator, unit="tick", leave=False)
     wall0 = time.perf_counter()
+    ticks = 0
     for k in iterator:
         t = t0 + k * dt
         if realtime:
@@ -220,6 +223,10 @@ def run_session(
             mode_ticks[d.mode] = mode_ticks.get(d.mode, 0) + 1
         for sink in sinks:
             sink.write(command)
+        ticks += 1
+        if getattr(source, "finished", False):
+            break
+    n_ticks = ticks
     after = controller.stats
     return RunSummary(
         robot=controller.robot.name,

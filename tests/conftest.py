@@ -45,11 +45,13 @@ def run_scenario_script(name: str, *args: str) -> subprocess.CompletedProcess:
 
 
 class EETick:
-    """The part of a Command a scenario's rules read: time and end-effector poses, both
-    turned by ``R`` (3, 3), or each by its own (2, 3, 3) (default: identity)."""
+    """The part of a Command a scenario's rules read: time, end-effector poses, both
+    turned by ``R`` (3, 3), or each by its own (2, 3, 3) (default: identity), and the
+    gripper commands ``grip`` (2,) (default: open)."""
 
-    def __init__(self, t: float, left, right, R: np.ndarray | None = None) -> None:
+    def __init__(self, t: float, left, right, R: np.ndarray | None = None, grip=(0.0, 0.0)):
         self.t = t
+        self.grip = np.asarray(grip, dtype=float)
         self.T_world_ee = np.tile(np.eye(4), (2, 1, 1))
         self.T_world_ee[Side.LEFT, :3, 3] = left
         self.T_world_ee[Side.RIGHT, :3, 3] = right

@@ -121,18 +121,20 @@ def test_open_bottle_rules_flick_and_slip() -> None:
     robot = load_robot("qpb-torso")
     T0 = ready_ee()
 
+    closed = (1.0, 0.0)
+
     def ticks(bottle_shift: float) -> OpenBottle:
         sc = OpenBottle(T0, robot.description.R_world_tracking, 1.0, seed=0)
         palm = sc.grasp_point.copy()
-        sc.write(EETick(0.0, palm, palm - [0, 0.3, 0]))  # grasp
+        sc.write(EETick(0.0, palm, palm - [0, 0.3, 0], grip=closed))  # grasp
         top = sc.bottle.centre + [0.0, 0.0, BOTTLE_SIZE[2] / 2]
         thumb = top + THUMB_REACH
         turn = np.eye(3)
         c, s_ = np.cos(FLICK_ANGLE + 0.1), np.sin(FLICK_ANGLE + 0.1)
         turn[[0, 0, 2, 2], [0, 2, 0, 2]] = (c, s_, -s_, c)
-        sc.write(EETick(0.1, palm, thumb))  # thumb on the lid
+        sc.write(EETick(0.1, palm, thumb, grip=closed))  # thumb on the lid
         shifted = palm + [bottle_shift, 0.0, 0.0]
-        tick = EETick(0.2, shifted, thumb + [bottle_shift, 0.0, 0.0])
+        tick = EETick(0.2, shifted, thumb + [bottle_shift, 0.0, 0.0], grip=closed)
         tick.T_world_ee[Side.RIGHT, :3, :3] = turn
         sc.write(tick)  # the flick
         return sc
@@ -140,6 +142,16 @@ def test_open_bottle_rules_flick_and_slip() -> None:
     assert ticks(0.0).lid_open
     slipped = ticks(SLIP_TOL + 0.004)
     assert not slipped.lid_open and slipped.slips == 1
+    # the grasp needs the gripper closed at the bottle: open, or closed 4 cm off, nothing
+    for grip, offset in (((0.0, 0.0), 0.0), (closed, 0.04)):
+        sc = OpenBottle(T0, robot.description.R_world_tracking, 1.0, seed=0)
+        sc.write(EETick(0.0, sc.grasp_point + [0.0, offset, 0.0], T0[Side.RIGHT, :3, 3], grip=grip))
+        assert sc.state == "on_table"
+    # opened at the work point it falls; put back on the table it stands
+    sc = ticks(0.0)
+    sc.write(EETick(0.3, sc.grasp_point + [0.0, 0.0, 0.1], T0[Side.RIGHT, :3, 3], grip=closed))
+    sc.write(EETick(0.4, sc.grasp_point + [0.0, 0.0, 0.1], T0[Side.RIGHT, :3, 3]))
+    assert sc.state == "dropped"
 
 
 def test_plates_pass_and_rack_assisted(capsys) -> None:
@@ -151,32 +163,45 @@ def test_plates_pass_and_rack_assisted(capsys) -> None:
     result = json.loads(capsys.readouterr().out)
     assert result["success"] == result["s_max"] == 3
     assert result["metrics"]["states"] == "racked,racked,racked"
-    assert result["metrics"]["closest_ee_distance_in_handover_mm"] <= 1e3 * PASS_DISTANCE
+    assert result["metrics"]["pass_ee_distance_mm"] <= 1e3 * PASS_DISTANCE
+    assert 0.0 <= result["metrics"]["operator_contact_distance_mm"] <= 60.0
     assert result["mode_ticks"].get("self_handover", 0) > 50
     assert result["limit_violations"] == result["velocity_violations"] == 0
     out = run_scenario_script("plates", "--headless", "--classifier", "oracle")
     assert out.returncode == 0 and "3 of 3" in out.stdout, out.stderr
 
 
-def test_plates_rule_a_handover_too_far_apart_drops_the_plate() -> None:
-    """If the robot's hands stay further apart than PASS_DISTANCE through the handover,
-    the right hand opens at its end and the plate falls."""
+def test_plates_rules_grip_pass_and_rack_follow_the_grippers() -> None:
+    """The right gripper closed at the rim takes the top plate; the left gripper closed
+    with the robot's hands further apart than PASS_DISTANCE does not take it, and the
+    right opening then drops it. Within PASS_DISTANCE the left takes it, the right lets
+    go, and the left opening at a slot racks it."""
     from qp_bimanual.scenarios import Plates
-    from qp_bimanual.scenarios.plates import PASS_DISTANCE, PLATE_SIZE
+    from qp_bimanual.scenarios.plates import PASS_DISTANCE
 
     robot = load_robot("qpb-torso")
     T0 = ready_ee()
-    sc = Plates(T0, robot.description.R_world_tracking, 1.0, seed=0)
-    t_grip = next(t for t, event, k in sc.events if event == "grip" and k == 0)
-    rim = sc.plates[0].centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
-    sc.write(EETick(t_grip, rim + [0, 0.5, 0], rim))  # the right hand grips plate 0
-    assert sc.state[0] == "held"
-    lo, hi = sc._window[0]
-    far = PASS_DISTANCE + 0.05
-    sc.write(EETick(0.5 * (lo + hi), rim + [0, far, 0], rim))  # together, but too far apart
-    assert sc.holder[0] == Side.RIGHT
-    sc.write(EETick(hi + 1e-3, rim + [0, far, 0], rim))  # the handover ends
-    assert sc.state[0] == "dropped" and sc.outcome().successes == 0
+
+    def handover(gap: float) -> Plates:
+        sc = Plates(T0, robot.description.R_world_tracking, 1.0, seed=0)
+        rim = sc._rim(0)
+        left = rim + [0.0, 0.5, 0.0]
+        sc.write(EETick(0.0, left, rim))
+        sc.write(EETick(0.1, left, rim, grip=(0.0, 1.0)))  # the right hand grips plate 0
+        assert sc.state[0] == "held" and sc.holders[0] == {Side.RIGHT}
+        meet = rim + [0.0, 0.2, 0.1]
+        sc.write(EETick(0.2, meet + [0.0, gap, 0.0], meet, grip=(1.0, 1.0)))
+        sc.write(EETick(0.3, meet + [0.0, gap, 0.0], meet, grip=(1.0, 0.0)))
+        return sc
+
+    far = handover(PASS_DISTANCE + 0.02)
+    assert far.state[0] == "dropped" and far.outcome().successes == 0
+    near = handover(PASS_DISTANCE - 0.02)
+    assert near.holders[0] == {Side.LEFT} and near.state[0] == "held"
+    slot = near.rack_slots[0]
+    near.write(EETick(0.4, slot, T0[Side.RIGHT, :3, 3], grip=(1.0, 0.0)))
+    near.write(EETick(0.5, slot, T0[Side.RIGHT, :3, 3], grip=(0.0, 0.0)))
+    assert near.state[0] == "racked" and near.outcome().successes == 1
 
 
 def test_cups_stack_assisted_and_a_sweep_knocks_a_cup(capsys) -> None:
@@ -194,11 +219,49 @@ def test_cups_stack_assisted_and_a_sweep_knocks_a_cup(capsys) -> None:
     robot = load_robot("qpb-torso")
     T0 = ready_ee()
     sc = Cups(T0, robot.description.R_world_tracking, 1.0, seed=0)
-    cup = (Side.RIGHT, 2)  # not the right hand's next cup
+    cup = (Side.RIGHT, 2)
     low = sc.cups[cup].centre.copy()
     assert low[2] < TABLE_TOP + 0.08
     sc.write(EETick(0.5, T0[Side.LEFT, :3, 3], low))
     assert sc.state[cup] == "fallen" and sc.outcome().metrics["knocked_over"] == 1
+
+
+def test_cups_a_grasp_needs_the_gripper_closed_at_the_cup() -> None:
+    """The rules fire on the gripper command: closed 3 cm from the grip point it takes
+    nothing (and must open before it can try again); closed at the grip point it takes
+    the cup, which follows the hand; opened over the stack's top it is stacked, opened
+    anywhere else it falls."""
+    from qp_bimanual.scenarios import Cups
+    from qp_bimanual.scenarios.cups import GRIP_OFFSET, LIFT, NEST_STEP
+
+    robot = load_robot("qpb-torso")
+    T0 = ready_ee()
+    sc = Cups(T0, robot.description.R_world_tracking, 1.0, seed=0)
+    right_rest, key = T0[Side.RIGHT, :3, 3], (Side.LEFT, 0)
+    grip_point = sc.cups[key].centre + [0.0, GRIP_OFFSET, 0.0]
+    above = grip_point + [0.0, 0.0, LIFT]
+    sc.write(EETick(0.0, above, right_rest))
+    sc.write(EETick(0.1, grip_point + [0.0, 0.03, 0.0], right_rest, grip=(1.0, 0.0)))
+    assert sc.held[Side.LEFT] is None and sc.outcome().metrics["missed_grasps"] == 1
+    sc.write(EETick(0.2, grip_point, right_rest, grip=(1.0, 0.0)))  # still closed: no retry
+    assert sc.held[Side.LEFT] is None
+    sc.write(EETick(0.3, grip_point, right_rest, grip=(0.0, 0.0)))
+    sc.write(EETick(0.4, grip_point, right_rest, grip=(0.9, 0.0)))
+    assert sc.held[Side.LEFT] == key and sc.state[key] == "held"
+    base = sc.cups[sc.base].centre
+    over = base + [0.0, GRIP_OFFSET, NEST_STEP + LIFT]
+    sc.write(EETick(0.5, over, right_rest, grip=(1.0, 0.0)))
+    np.testing.assert_allclose(sc.cups[key].centre, over - [0.0, GRIP_OFFSET, 0.0])
+    sc.write(EETick(0.6, over - [0.0, 0.0, LIFT], right_rest, grip=(1.0, 0.0)))
+    sc.write(EETick(0.7, over - [0.0, 0.0, LIFT], right_rest, grip=(0.1, 0.0)))
+    assert sc.state[key] == "stacked" and sc.outcome().successes == 1
+    other = (Side.LEFT, 1)
+    grip_point = sc.cups[other].centre + [0.0, GRIP_OFFSET, 0.0]
+    sc.write(EETick(0.8, grip_point + [0.0, 0.0, LIFT], right_rest))
+    sc.write(EETick(0.9, grip_point, right_rest, grip=(1.0, 0.0)))
+    sc.write(EETick(1.0, grip_point + [0.0, 0.0, LIFT], right_rest, grip=(1.0, 0.0)))
+    sc.write(EETick(1.1, grip_point + [0.0, 0.0, LIFT], right_rest, grip=(0.0, 0.0)))
+    assert sc.state[other] == "fallen" and sc.outcome().successes == 1
 
 
 def test_unknown_scenario_is_a_clear_error() -> None:
@@ -231,15 +294,30 @@ def _runs(labels: list[str], label: str) -> list[tuple[int, int]]:
     return out
 
 
+def _operator_motion(name: str):
+    """The operator's labelled hand motion in scenario ``name`` (seed 0): the script's
+    trajectory, or what the closed-loop operator did in a run (oracle labels)."""
+    from qp_bimanual.runs import RunSpec, build_controller, execute, make_scenario
+
+    if not scenario_class(name).closed_loop:
+        robot = load_robot("qpb-torso")
+        return scenario_class(name)(
+            ready_ee(), robot.description.R_world_tracking, 1.0, seed=0
+        ).trajectory
+    spec = RunSpec(classifier="oracle")
+    controller = build_controller(spec)
+    scenario = make_scenario(spec, controller, name)
+    execute(spec, controller, scenario=scenario)
+    return scenario.operator.recording()
+
+
 @pytest.mark.parametrize("name", ["trash_bin", "open_bottle", "plates", "cups", "breakfast"])
 def test_scenario_labels_follow_the_labelling_standard(name) -> None:
     """docs/classifier/labelling.md, measured on each scenario's operator motion: a
     seeking hand moves while the other stays still; a held hand moves far less than the
     working one; a carry keeps the hands' distance while the pair moves; a handover ends
     with the hands farther apart than at contact."""
-    robot = load_robot("qpb-torso")
-    scenario = scenario_class(name)(ready_ee(), robot.description.R_world_tracking, 1.0, seed=0)
-    trajectory = scenario.trajectory
+    trajectory = _operator_motion(name)
     labels, p = list(trajectory.labels), trajectory.position
 
     def travel(side: Side, i: int, j: int) -> float:

@@ -700,7 +700,7 @@ class SegmentInfo:
 # Noise: tremor and drift, a pure function of time
 
 
-class _Noise:
+class PersonNoise:
     """Per-hand tremor and drift of position (m) and orientation (rotation vector, rad)."""
 
     _TREMOR_SINES = 5
@@ -759,6 +759,26 @@ def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v)
 
 
+def _rest_rotations(style: OperatorStyle) -> list[Rotation]:
+    # palms facing each other, fingers forward; pronation turns the palms down
+    return [
+        Rotation.from_rotvec([-_OUT[side] * (math.pi / 2 - style.rest_pronation), 0, 0])
+        for side in SIDES
+    ]
+
+
+def rest_pose(style: OperatorStyle) -> tuple[np.ndarray, np.ndarray]:
+    """The person's rest pose: (2, 3) hand positions [m] and (2, 4) quaternions (x, y, z,
+    w), tracking frame: hands ``rest_separation`` apart at ``rest_forward`` and
+    ``rest_height``, palms facing each other, fingers forward, turned palm-down by
+    ``rest_pronation``."""
+    sep = style.rest_separation
+    position = np.array(
+        [[style.rest_forward, _OUT[side] * sep / 2.0, style.rest_height] for side in SIDES]
+    )
+    return position, np.stack([r.as_quat() for r in _rest_rotations(style)])
+
+
 class _Planner:
     """Builds the segment list for one operator from one random stream."""
 
@@ -766,15 +786,8 @@ class _Planner:
         self.s = style
         self.c = config
         self.rng = rng
-        sep = style.rest_separation
-        self.rest_pos = np.array(
-            [[style.rest_forward, _OUT[side] * sep / 2.0, style.rest_height] for side in SIDES]
-        )
-        # palms facing each other, fingers forward; pronation turns the palms down
-        self.rest_rot = [
-            Rotation.from_rotvec([-_OUT[side] * (math.pi / 2 - style.rest_pronation), 0, 0])
-            for side in SIDES
-        ]
+        self.rest_pos = rest_pose(style)[0]
+        self.rest_rot = _rest_rotations(style)
         lo, hi = np.array(config.workspace_min), np.array(config.workspace_max)
         self.box_lo = lo + config.workspace_margin
         self.box_hi = hi - config.workspace_margin
@@ -1597,7 +1610,7 @@ class SimulatedOperator:
         duration = _check_positive("duration", duration)
         t = _sample_times(duration, rate_hz, jitter, drop_probability, self._rng)
         segments = self._segments(float(t[-1]) + 1e-9)
-        return _sample(segments, t, _Noise(self.style, self.config, self._rng(1)))
+        return _sample(segments, t, PersonNoise(self.style, self.config, self._rng(1)))
 
 
 def _sample_times(
@@ -1630,7 +1643,7 @@ def _sample_times(
     return t
 
 
-def _sample(segments: Sequence[_Segment], t: np.ndarray, noise: _Noise) -> HandTrajectory:
+def _sample(segments: Sequence[_Segment], t: np.ndarray, noise: PersonNoise) -> HandTrajectory:
     """The labelled trajectory of ``segments`` at times ``t`` with tremor and drift."""
     starts = np.array([s.start for s in segments])
     index = np.searchsorted(starts, t, side="right") - 1
@@ -1811,7 +1824,7 @@ class TaskOperator:
         if not self._planner.segments:
             raise ConfigError("the task script is empty: add moves before generating")
         t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
-        out = _sample(self._planner.segments, t, _Noise(self.style, self.config, self._rng(1)))
+        out = _sample(self._planner.segments, t, PersonNoise(self.style, self.config, self._rng(1)))
         if self.mirror_coupling > 0.0:
             add_mirror_movement_during(out, self.mirror_coupling, self._still_spans)
         return out

@@ -1,13 +1,17 @@
 """Hand-trajectory files (SPEC section 9): CSV with a header row, or the equivalent NPZ.
 
-CSV columns (extra columns are ignored, ``label`` is optional)::
+CSV columns (extra columns are ignored; ``label``, ``left_grip`` and ``right_grip`` are
+optional)::
 
     t,left_x,left_y,left_z,left_qx,left_qy,left_qz,left_qw,right_x,...,right_qw[,label]
+    [,left_grip,right_grip]
 
 ``t`` in seconds, strictly increasing, finite, |t| <= ``MAX_ABS_TIME_S`` (1e10 s) and
 with no gap longer than ``MAX_SAMPLE_GAP_S`` (60 s) between consecutive samples
 (:mod:`qp_bimanual.guards`); positions in metres and quaternions (x, y, z, w) in the
-operator's tracking frame. Numbers are ASCII decimal or scientific notation (no
+operator's tracking frame; ``<side>_grip`` the operator's gripper command, 0 (open) to
+1 (closed), finite (a file with one of the two reads the other hand as open, a file with
+neither as both open). Numbers are ASCII decimal or scientific notation (no
 underscores, no full-width digits). A NaN/Inf value (``nan``, ``inf``) or a zero
 quaternion does not reject the file: that hand's sample is kept and marked invalid
 (:meth:`HandFrame.from_poses` rules). Only regular files are read (a FIFO, device or
@@ -47,6 +51,8 @@ POSE_FIELDS: tuple[str, ...] = ("x", "y", "z", "qx", "qy", "qz", "qw")
 """Per-hand column suffixes: position (m) then quaternion (x, y, z, w)."""
 TIME_COLUMN = "t"
 LABEL_COLUMN = "label"
+GRIP_COLUMNS: tuple[str, ...] = tuple(f"{side.label}_grip" for side in SIDES)
+"""Optional gripper-command columns (CSV) and arrays (NPZ), 0 open to 1 closed."""
 
 _ZERO_QUAT_NORM = 1e-9  # same threshold as HandFrame.from_poses
 _UNIT_TOL = 1e-12  # a norm this close to 1 is kept as stored (idempotent normalisation)
@@ -81,6 +87,8 @@ class HandTrajectory:
         labels: per-sample action label (``None`` where unlabelled), or ``None`` when
             the source has no label column.
         path: the file it was read from (``None`` if built in memory).
+        grip: (N, 2) gripper commands in [0, 1] (0 open), or ``None`` when the source
+            has no grip columns (grippers open).
     """
 
     t: np.ndarray
@@ -89,6 +97,7 @@ class HandTrajectory:
     valid: np.ndarray
     labels: tuple[str | None, ...] | None = None
     path: Path | None = None
+    grip: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = self.t.shape[0]
@@ -103,6 +112,8 @@ class HandTrajectory:
                 raise ValueError(f"HandTrajectory.{name} has shape {got}, expected {want}")
         if self.labels is not None and len(self.labels) != n:
             raise ValueError(f"HandTrajectory.labels has {len(self.labels)} entries, expected {n}")
+        if self.grip is not None and self.grip.shape != (n, 2):
+            raise ValueError(f"HandTrajectory.grip has shape {self.grip.shape}, expected {(n, 2)}")
 
     @staticmethod
     def from_arrays(
@@ -111,11 +122,13 @@ class HandTrajectory:
         quaternion: np.ndarray,
         labels: Sequence[str | None] | None = None,
         path: str | os.PathLike[str] | None = None,
+        grip: np.ndarray | None = None,
     ) -> HandTrajectory:
         """Validate raw arrays (as a file would be) and build a trajectory.
 
         Raises :class:`TrajectoryFileError` (row = 1-based sample number) for
-        non-finite or non-increasing times and unknown labels.
+        non-finite or non-increasing times, unknown labels and gripper commands that
+        are not finite numbers in [0, 1].
         """
         where = Path(path) if path is not None else "<arrays>"
         t = np.array(t, dtype=float).reshape(-1)
@@ -130,8 +143,12 @@ class HandTrajectory:
             for i, label in enumerate(labels):
                 if label is not None and label not in _LABELS:
                     raise TrajectoryFileError(where, _unknown_label(label), i + 1)
+        if grip is not None:
+            grip = np.array(grip, dtype=float).reshape(n, 2)
+            for side in SIDES:
+                _check_grip(where, GRIP_COLUMNS[side], grip[:, side], np.arange(1, n + 1))
         quaternion, valid = _normalise(position, quaternion)
-        return HandTrajectory(t, position, quaternion, valid, labels, _as_path(path))
+        return HandTrajectory(t, position, quaternion, valid, labels, _as_path(path), grip)
 
     def __len__(self) -> int:
         return int(self.t.shape[0])
@@ -161,6 +178,7 @@ class HandTrajectory:
             valid,
             label,
             "; ".join(reasons),
+            None if self.grip is None else self.grip[i].copy(),
         )
 
 
@@ -184,7 +202,8 @@ def read_trajectory(
 
 
 def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None:
-    """Write ``traj`` as ``.csv`` (repr floats, ``label`` column iff labels) or ``.npz``.
+    """Write ``traj`` as ``.csv`` (repr floats, ``label`` column iff labels, grip columns
+    iff gripper commands) or ``.npz``.
 
     Unlabelled samples of a labelled trajectory are written as an empty label.
     """
@@ -198,6 +217,9 @@ def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None
             arrays[f"{side.label}_quat"] = np.asarray(traj.quaternion[:, side], dtype=float)
         if labels is not None:
             arrays[LABEL_COLUMN] = np.array(labels, dtype=str)
+        if traj.grip is not None:
+            for side in SIDES:
+                arrays[GRIP_COLUMNS[side]] = np.asarray(traj.grip[:, side], dtype=float)
         with open(p, "wb") as f:
             np.savez(f, **arrays)
         return
@@ -212,6 +234,9 @@ def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None
         axis=1,
     ).tolist()
     header = list(REQUIRED_COLUMNS) + ([LABEL_COLUMN] if labels is not None else [])
+    grip = None if traj.grip is None else np.asarray(traj.grip, dtype=float).tolist()
+    if grip is not None:
+        header += GRIP_COLUMNS
     with open(p, "w", newline="", encoding="utf-8") as f:
         writer = csv.writer(f, lineterminator="\n")
         writer.writerow(header)
@@ -219,6 +244,8 @@ def write_trajectory(path: str | os.PathLike[str], traj: HandTrajectory) -> None
             cells = [repr(v) for v in row]
             if labels is not None:
                 cells.append(labels[i])
+            if grip is not None:
+                cells += [repr(v) for v in grip[i]]
             writer.writerow(cells)
 
 
@@ -290,6 +317,18 @@ def _check_times(path: object, t: np.ndarray, rows: np.ndarray) -> None:
         )
 
 
+def _check_grip(path: object, name: str, grip: np.ndarray, rows: np.ndarray) -> None:
+    """Raise for the first gripper command that is not a finite number in [0, 1]."""
+    bad = np.flatnonzero(~(np.isfinite(grip) & (grip >= 0.0) & (grip <= 1.0)))
+    if bad.size:
+        i = int(bad[0])
+        raise TrajectoryFileError(
+            path,
+            f"{name} {float(grip[i])!r} is not a gripper command in [0, 1] (0 open, 1 closed)",
+            int(rows[i]),
+        )
+
+
 def _bad_value(
     path: Path, line: int, row: list[str], header: list[str], idx: list[int]
 ) -> NoReturn:
@@ -300,13 +339,10 @@ def _bad_value(
         try:
             parse_float(cell, allow_non_finite=True)
         except ValueError:
-            problem = (
-                f"empty value in column {header[j]!r}"
-                if not cell.strip()
-                else f"non-numeric value {cell!r} in column {header[j]!r} (expected ASCII "
-                "decimal or scientific notation, e.g. 0.327 or 3.27e-1, or nan)"
-            )
-            raise TrajectoryFileError(path, problem, line) from None
+            expected = "ASCII decimal or scientific notation, e.g. 0.327 or 3.27e-1, or nan"
+            raise TrajectoryFileError(
+                path, _cell_problem(cell, header[j], expected), line
+            ) from None
     raise AssertionError("unreachable: no bad cell found")  # pragma: no cover
 
 
@@ -324,6 +360,7 @@ def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
     values: list[list[float]] = []
     lines: list[int] = []
     labels: list[str | None] = []
+    grips: list[list[float]] = []
     torn: list[str] = []
     reader = None
     try:
@@ -337,7 +374,7 @@ def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
             header = [h.strip() for h in header]
             seen: set[str] = set()
             for name in header:
-                if name in seen and name in (*REQUIRED_COLUMNS, LABEL_COLUMN):
+                if name in seen and name in (*REQUIRED_COLUMNS, LABEL_COLUMN, *GRIP_COLUMNS):
                     raise TrajectoryFileError(path, f"duplicate column {name!r}", 1)
                 seen.add(name)
             missing = [c for c in REQUIRED_COLUMNS if c not in seen]
@@ -347,6 +384,8 @@ def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
                 )
             idx = [header.index(c) for c in REQUIRED_COLUMNS]
             label_idx = header.index(LABEL_COLUMN) if LABEL_COLUMN in seen else None
+            grip_idx = [header.index(c) if c in seen else None for c in GRIP_COLUMNS]
+            has_grip = any(j is not None for j in grip_idx)
             ncols = len(header)
             for row in reader:
                 if not row:  # blank line
@@ -370,6 +409,9 @@ def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
                     if label is None and cell:
                         raise TrajectoryFileError(path, _unknown_label(cell), line)
                     labels.append(label)
+                if has_grip:
+                    grips.append([_grip_cell(path, line, row, j, name)
+                                  for j, name in zip(grip_idx, GRIP_COLUMNS)])  # fmt: skip
     except UnicodeDecodeError as exc:
         raise TrajectoryFileError(path, f"not a UTF-8 text file ({exc.reason})") from None
     except csv.Error as exc:
@@ -393,9 +435,40 @@ def _read_csv(path: Path, allow_torn_tail: bool = False) -> HandTrajectory:
     position = data[:, 1:].reshape(n, 2, 7)[:, :, :3].copy()
     quaternion = data[:, 1:].reshape(n, 2, 7)[:, :, 3:].copy()
     quaternion, valid = _normalise(position, quaternion)
+    grip = None
+    if grips:
+        grip = np.array(grips, dtype=float)
+        for side in SIDES:
+            _check_grip(path, GRIP_COLUMNS[side], grip[:, side], np.asarray(lines))
     return HandTrajectory(
-        t, position, quaternion, valid, tuple(labels) if label_idx is not None else None, path
+        t,
+        position,
+        quaternion,
+        valid,
+        tuple(labels) if label_idx is not None else None,
+        path,
+        grip,
     )
+
+
+def _grip_cell(path: Path, line: int, row: list[str], j: int | None, name: str) -> float:
+    """The gripper command in column ``j`` of ``row`` (0, open, when the file has no such
+    column); a cell that is not a number is an error naming it."""
+    if j is None:
+        return 0.0
+    cell = row[j]
+    try:
+        return parse_float(cell, allow_non_finite=True)
+    except ValueError:
+        expected = "a gripper command in [0, 1], 0 open, 1 closed"
+        raise TrajectoryFileError(path, _cell_problem(cell, name, expected), line) from None
+
+
+def _cell_problem(cell: str, column: str, expected: str) -> str:
+    """What is wrong with a CSV cell that is not a number."""
+    if not cell.strip():
+        return f"empty value in column {column!r}"
+    return f"non-numeric value {cell!r} in column {column!r} (expected {expected})"
 
 
 def _read_npz(path: Path) -> HandTrajectory:
@@ -452,7 +525,22 @@ def _read_npz(path: Path) -> HandTrajectory:
                 raise TrajectoryFileError(path, _unknown_label(cell), i + 1)
             out_labels.append(label)
         labels = tuple(out_labels)
+    grip = None
+    if any(name in arrays for name in GRIP_COLUMNS):
+        grip = np.zeros((n, 2))
+        for side, name in zip(SIDES, GRIP_COLUMNS):
+            if name not in arrays:
+                continue
+            a = arrays[name]
+            if a.dtype.kind not in "fiu" or a.dtype.fields is not None:
+                raise TrajectoryFileError(path, f"array {name!r} has non-numeric dtype {a.dtype}")
+            if a.shape != (n,):
+                raise TrajectoryFileError(
+                    path, f"array {name!r} has shape {a.shape}, expected ({n},)"
+                )
+            grip[:, side] = a
+            _check_grip(path, name, grip[:, side], np.arange(1, n + 1))
     t = np.array(t, dtype=float)
     _check_times(path, t, np.arange(1, n + 1))
     quaternion, valid = _normalise(position, quaternion)
-    return HandTrajectory(t, position, quaternion, valid, labels, path)
+    return HandTrajectory(t, position, quaternion, valid, labels, path, grip)

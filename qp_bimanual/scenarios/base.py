@@ -1,13 +1,21 @@
 """What every scenario is: a simulated operator performing a task in front of the robot,
 a world of objects with kinematic success rules, and the paper's measures.
 
-A scenario plans its operator's motion in the *robot* world (where the objects are) and
-maps each target into the operator's tracking frame through the inverse of the relative
-mimicry mapping latched at the first sample, p_goal = EE₀ + s·R·(H − H₀). So the operator
-aims as someone watching the robot would (with the aiming errors and corrections of
-:class:`~qp_bimanual.input.TaskOperator`). The robot's own response (velocity limits,
-self-collision, the assistance modes) decides whether the task succeeds. The scenario is
-a command sink: each tick it applies its rules to the reached end-effector poses.
+The scenario is a command sink: each tick it applies its rules to the reached
+end-effector poses and gripper commands. Its operator is one of two kinds:
+
+* **closed loop** (``closed_loop = True``): a
+  :class:`~qp_bimanual.input.closed_loop_operator.ClosedLoopOperator` stepped with the
+  control loop. It sees the robot and the objects through a visuomotor delay (the
+  scenario reports them after its rules ran, :meth:`Scenario.observation`), aims through
+  its own *mis-calibrated* belief of the mapping and corrects from what it sees, waits
+  for a grasp to hold and retries a failed one. The scenario builds its world in
+  :meth:`Scenario.setup` and the task in :meth:`Scenario.program`; every success and its
+  time come from the rules firing on the robot's and objects' states.
+* **scripted** (the rest): :meth:`Scenario.script` plans the operator's whole motion
+  before the run, mapping each robot-world target into the tracking frame through the
+  exact inverse of the mapping latched at the first sample, p_goal = EE₀ + s·R·(H − H₀),
+  with the aiming errors and corrections of :class:`~qp_bimanual.input.TaskOperator`.
 """
 
 from __future__ import annotations
@@ -23,6 +31,12 @@ from qp_bimanual.command import Command
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input import GeneratorConfig, OperatorStyle, ReplaySource, TaskOperator
+from qp_bimanual.input.closed_loop_operator import (
+    ClosedLoopConfig,
+    ClosedLoopOperator,
+    ClosedLoopPerson,
+    Program,
+)
 from qp_bimanual.input.simulated_operator import SegmentInfo
 from qp_bimanual.scenarios.world import Box
 
@@ -53,9 +67,9 @@ class ScenarioOutcome:
 
 class Scenario(ABC):
     """A task. Subclasses set the class constants (``target_mode``: the assistance
-    family a Study 2 task targets), build ``objects`` and the operator
-    script in :meth:`script`, apply their rules in :meth:`write` and report in
-    :meth:`outcome`.
+    family a Study 2 task targets; ``closed_loop``: which operator), build ``objects``
+    and the task (closed loop: :meth:`setup` and :meth:`program`; scripted:
+    :meth:`script`), apply their rules in :meth:`rules` and report in :meth:`outcome`.
 
     Args:
         T_world_ee0: (2, 4, 4) the robot's end effectors at the start (ready pose).
@@ -75,6 +89,7 @@ class Scenario(ABC):
     t_max: ClassVar[float]  # [s]
     # the assistance family a Study 2 task targets (None: a Study 1 task)
     target_mode: ClassVar[str | None] = None
+    closed_loop: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -93,11 +108,22 @@ class Scenario(ABC):
         self.scale = float(motion_scale)
         config = GeneratorConfig(workspace_min=OPERATOR_REACH[0], workspace_max=OPERATOR_REACH[1])
         style = OperatorStyle.sample(np.random.default_rng([seed, 77]), config)
+        self.objects: list[Box] = []
+        if self.closed_loop:
+            person = ClosedLoopPerson.sample(np.random.default_rng([seed, 78]), ClosedLoopConfig())
+            self.operator = ClosedLoopOperator(
+                style, person, seed, self.T_world_ee0, self.R, self.scale, self.t_max,
+                config, mirror_coupling,
+            )  # fmt: skip
+            self.H0 = self.operator.start_position
+            self.setup()
+            self._check_reach()
+            self.operator.start(self.program())
+            return
         self.operator = TaskOperator(
             style, seed, config, aim_error=AIM_ERROR, mirror_coupling=mirror_coupling
         )
         self.H0 = self.operator.start_position
-        self.objects: list[Box] = []
         try:
             self.script()
         except ConfigError as exc:
@@ -136,17 +162,59 @@ class Scenario(ABC):
         half = np.array([0.0, 0.5 * contact, 0.0])
         return self.operator.move({Side.RIGHT: centre - half, Side.LEFT: centre + half}, **move)
 
-    def source(self) -> ReplaySource:
-        """The operator's motion as a hand source."""
+    def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
+        """Closed-loop scenarios: the task's key points (step name, the hand, robot-world
+        position [m]) the operator's hands must be able to reach."""
+        return []
+
+    def _check_reach(self) -> None:
+        """Refuse a layout whose key points map outside the operator's reach (through the
+        controller's mapping, before the run)."""
+        lo, hi = (np.asarray(b) for b in OPERATOR_REACH)
+        for what, side, p_world in self.reach_points():
+            hand = self.to_operator(p_world, side)
+            if np.any(hand < lo) or np.any(hand > hi):
+                raise ConfigError(
+                    f"scenario {self.name}: task step {what!r} needs the {side.label} hand at "
+                    f"{np.round(hand, 3).tolist()} m, outside the operator's reach "
+                    f"{list(OPERATOR_REACH)} (the task is laid out for the default robot's "
+                    "workspace; this robot's mapping puts it out of reach)"
+                )
+
+    def source(self) -> ClosedLoopOperator | ReplaySource:
+        """The operator as the run's hand source."""
+        if self.closed_loop:
+            return self.operator
         return ReplaySource(self.trajectory, max_sample_age=math.inf)
 
-    @abstractmethod
     def script(self) -> None:
-        """Build ``self.objects`` and the operator's moves."""
+        """Scripted scenarios: build ``self.objects`` and the operator's moves."""
+        raise NotImplementedError(f"scenario {self.name} has no script")
+
+    def setup(self) -> None:
+        """Closed-loop scenarios: build ``self.objects`` and the task's state."""
+        raise NotImplementedError(f"scenario {self.name} has no setup")
+
+    def program(self) -> Program:
+        """Closed-loop scenarios: the operator's task, a generator of steps
+        (:mod:`qp_bimanual.input.closed_loop_operator`)."""
+        raise NotImplementedError(f"scenario {self.name} has no program")
+
+    def observation(self) -> dict[str, object]:
+        """What the operator sees of the objects this tick (a snapshot: the operator
+        keeps it for its visuomotor delay)."""
+        return {}
+
+    def write(self, command: Command) -> None:
+        """One tick: the rules, then (closed loop) what the operator sees."""
+        self.rules(command)
+        if self.closed_loop:
+            self.operator.observe(command.t, command.T_world_ee, self.observation())
 
     @abstractmethod
-    def write(self, command: Command) -> None:
-        """Apply the rules to this tick's reached end-effector poses."""
+    def rules(self, command: Command) -> None:
+        """Apply the rules to this tick's reached end-effector poses and gripper
+        commands."""
 
     @abstractmethod
     def outcome(self) -> ScenarioOutcome:

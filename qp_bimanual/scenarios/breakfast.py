@@ -671,7 +671,7 @@ class Breakfast(Scenario):
             self._fail(subtask, f"set {1e3 * miss:.0f} mm from its place")
 
     # -- tick ---------------------------------------------------------------------------
-    def write(self, command: Command) -> None:
+    def rules(self, command: Command) -> None:
         T_ee, t = command.T_world_ee, command.t
         while self._events and self._events[0][0] <= t:
             self._events.pop(0)[2](T_ee, t)

@@ -1,17 +1,19 @@
 """Study 2, one hand fixed: hold a flip-top bottle with the left hand and open and
 close its lid with the right, three times.
 
-The operator reaches for the bottle on the front table with the left hand
-(``left_hand_seeking``), grasps it, brings it up in front of the body and holds it still
-(``left_hand_fixed``, from the right thumb's first move to the lid) while the right hand
-works the lid. For each of the three cycles, the right thumb goes to the
-lid, flicks it open with a fast wrist turn, lets go, comes back and presses it shut.
-Then the left hand puts the bottle back.
+The operator (closed loop) reaches for the bottle on the front table with the left hand
+(``left_hand_seeking``), closes the gripper on it (retrying a grasp it sees miss), brings
+it up in front of the body and holds it still (``left_hand_fixed``, from the right
+thumb's first move to the lid) while the right hand works the lid. For each of the three
+cycles, the right thumb goes to the lid, flicks it open with a fast wrist turn, lets go,
+and presses it shut the same way; a flick that it sees did not toggle the lid is tried
+again. Then the left hand puts the bottle back and opens the gripper.
 
 Rules and their tolerances:
-* **Grasp**: the left end effector within GRASP_TOL of the bottle's grasp point. The
-  closing hand pulls the bottle into the palm, with its side at the palm centre, and
-  the bottle then follows the left end effector rigidly.
+* **Grasp**: when the left gripper closes, the left end effector within GRASP_TOL of
+  the bottle's grasp point. The closing hand pulls the bottle into the palm, with its
+  side at the palm centre, and the bottle then follows the left end effector rigidly
+  until the gripper opens.
 * **Lid contact**: the right end effector within LID_TOL of the thumb pose, the lid
   (the bottle's top) plus THUMB_REACH. The end effector is the palm centre and the
   thumb reaches the lid from the right, so the palm stays that far from the lid. The
@@ -34,8 +36,9 @@ import numpy as np
 
 from qp_bimanual.command import Command
 from qp_bimanual.hands import Side
+from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, pose
+from qp_bimanual.scenarios.world import Box, GripperEdges, pose
 
 BOTTLE_SIZE = (0.06, 0.06, 0.18)  # [m]
 TABLE_TOP = 0.90  # [m]
@@ -48,6 +51,7 @@ FLICK_ANGLE = math.radians(50.0)  # [rad]
 FLICK_TURN = 1.1  # [rad] the operator's wrist turn for a flick (beyond FLICK_ANGLE)
 SLIP_TOL = 0.008  # [m]
 CYCLES = 3
+ATTEMPTS = 3  # grasps the operator tries
 
 
 def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
@@ -57,10 +61,11 @@ def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
 class OpenBottle(Scenario):
     name = "open_bottle"
     target_mode = "hold_still"
+    closed_loop = True
     s_max = CYCLES
     t_max = 120.0  # [s]
 
-    def script(self) -> None:
+    def setup(self) -> None:
         h = BOTTLE_SIZE[2]
         self.bottle = Box(
             "bottle", BOTTLE_SIZE, pose(*BOTTLE_ON_TABLE, TABLE_TOP + h / 2), 0x3F6FBF
@@ -73,49 +78,80 @@ class OpenBottle(Scenario):
         self.lid_open = False
         self.cycles = 0
         self.t_done = math.nan
-        self.contact: tuple[np.ndarray, np.ndarray] | None = None  # R_ee, bottle position
+        self.contact: tuple[np.ndarray, np.ndarray, bool] | None = None
         self.slips = 0
         self.max_slip = 0.0
-        self._place_lid()
-
-        op = self.operator
+        self.missed_grasps = 0
+        self.grippers = GripperEdges()
         grasp = self.bottle.centre.copy()  # the left palm on the bottle's side
         grasp[1] += BOTTLE_SIZE[1] / 2
         self.grasp_point = grasp
+        self._place_lid()
+
+    def observation(self) -> dict[str, object]:
+        return {
+            "state": self.state,
+            "lid_open": self.lid_open,
+            "cycles": self.cycles,
+            "thumb_point": self._thumb_point(),
+        }
+
+    def _thumb_point(self) -> np.ndarray:
+        """Where the right end effector must be for the thumb to be on the lid [m]."""
+        top = self.bottle.centre + self.bottle.T_world_box[:3, 2] * BOTTLE_SIZE[2] / 2
+        return top + THUMB_REACH
+
+    def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
+        return [
+            ("grasp", Side.LEFT, self.grasp_point),
+            ("bring_back", Side.LEFT, np.array(WORK_POINT)),
+            ("work_approach", Side.RIGHT, np.array(WORK_POINT) + THUMB_REACH),
+        ]
+
+    def program(self) -> Program:
+        op = self.operator
         work = np.array(WORK_POINT)
-        op.hold(1.0)
-        # labels follow docs/classifier/labelling.md: the fast reach is seeking, the
-        # right hand's approach to the lid is a transition (null), the lid work the hold
-        self.hands_to({Side.LEFT: grasp + [0, 0.05, 0.03]}, label="left_hand_seeking",
-                      kind="reach_object", speed="reach")  # fmt: skip
-        self.hands_to({Side.LEFT: grasp}, kind="grasp", speed="transition")
-        self.hands_to({Side.LEFT: work}, kind="bring_back")
-        # the lid as planned: the top of the bottle held at the work point
-        lid = work - [0, BOTTLE_SIZE[1] / 2, 0] + [0, 0, h / 2] + THUMB_REACH
-        above = lid + [0.0, -0.03, 0.04]
-        flick = np.array([0.0, FLICK_TURN, 0.0])  # a wrist turn about the lateral axis
-        held = "left_hand_fixed"
-        self.hands_to({Side.RIGHT: above}, kind="work_approach")
-        for _ in range(CYCLES):
-            self.hands_to({Side.RIGHT: lid}, label=held, kind="thumb_on_lid", pause=0.1)
-            self.hands_to(
-                {Side.RIGHT: lid}, label=held, kind="flick_open", turn={Side.RIGHT: flick}
-            )
-            self.hands_to(
-                {Side.RIGHT: above}, label=held, kind="thumb_off", turn={Side.RIGHT: -flick}
-            )
-            self.hands_to({Side.RIGHT: lid}, label=held, kind="thumb_on_lid", pause=0.1)
-            self.hands_to(
-                {Side.RIGHT: lid}, label=held, kind="press_shut", turn={Side.RIGHT: flick}
-            )
-            self.hands_to(
-                {Side.RIGHT: above}, label=held, kind="thumb_off", turn={Side.RIGHT: -flick}
-            )
-        rest = self.operator.start_position
-        op.move({Side.RIGHT: rest[Side.RIGHT]}, kind="rest")
-        self.hands_to({Side.LEFT: grasp}, kind="put_down")
-        op.move({Side.LEFT: rest[Side.LEFT]}, kind="rest")
-        op.hold(0.5)
+        yield Hold(1.0)
+        held = False
+        for attempt in range(ATTEMPTS):
+            if attempt == 0:  # a retry starts from where it backed off, beside the bottle
+                yield Reach({Side.LEFT: self.grasp_point + [0, 0.05, 0.03]},
+                            label="left_hand_seeking", kind="reach_object", speed="reach",
+                            tol=0.02)  # fmt: skip
+            yield Reach({Side.LEFT: self.grasp_point}, kind="grasp", tol=0.5 * GRASP_TOL)
+            yield Grip((Side.LEFT,), closed=True)
+            held = yield WaitUntil(lambda seen: seen["state"] == "held")
+            if held:
+                break
+            yield Grip((Side.LEFT,), closed=False)
+            yield Reach({Side.LEFT: self.grasp_point + [0, 0.05, 0.03]}, kind="back_off", tol=0.02)
+        if held:
+            yield Reach({Side.LEFT: work}, kind="bring_back", tol=0.02)
+            # labels follow docs/classifier/labelling.md: the right hand's approach to the
+            # lid is a transition (null), the lid work the hold
+            lid = np.asarray(op.seen_state()["thumb_point"])
+            above = lid + [0.0, -0.03, 0.04]
+            flick = np.array([0.0, FLICK_TURN, 0.0])  # a wrist turn about the lateral axis
+            fixed = "left_hand_fixed"
+            yield Reach({Side.RIGHT: above}, kind="work_approach", tol=0.02)
+            # flick until it sees three cycles done: each flick aims to toggle the lid
+            # from the state it sees, so a failed flick is simply tried again
+            while op.seen_state()["cycles"] < CYCLES:
+                lid = np.asarray(op.seen_state()["thumb_point"])
+                want_open = not op.seen_state()["lid_open"]
+                yield Reach({Side.RIGHT: lid}, label=fixed, kind="thumb_on_lid",
+                            tol=0.5 * LID_TOL)  # fmt: skip
+                yield Reach({Side.RIGHT: lid}, label=fixed, kind="flick",
+                            turn={Side.RIGHT: flick}, tol=LID_TOL)  # fmt: skip
+                yield Reach({Side.RIGHT: above}, label=fixed, kind="thumb_off",
+                            turn={Side.RIGHT: -flick}, tol=0.02)  # fmt: skip
+                yield WaitUntil(lambda seen, w=want_open: seen["lid_open"] == w, label=fixed)
+            rest = op.rest
+            yield Move({Side.RIGHT: rest[Side.RIGHT]}, kind="rest")
+            yield Reach({Side.LEFT: self.grasp_point}, kind="put_down", tol=0.02)
+            yield Grip((Side.LEFT,), closed=False)
+        yield Move({Side.LEFT: op.rest[Side.LEFT]}, kind="rest")
+        yield Hold(0.5)
 
     def _place_lid(self) -> None:
         T = self.bottle.T_world_box.copy()
@@ -124,22 +160,37 @@ class OpenBottle(Scenario):
             T[:3, 3] += T[:3, 0] * -0.03
         self.lid.T_world_box = T
 
-    def write(self, command: Command) -> None:
+    def rules(self, command: Command) -> None:
         T_ee = command.T_world_ee
-        reached = np.linalg.norm(T_ee[Side.LEFT, :3, 3] - self.grasp_point) < GRASP_TOL
-        if self.state == "on_table" and reached:
-            self.state = "held"
-            in_hand = self.bottle.T_world_box.copy()
-            in_hand[:3, 3] = T_ee[Side.LEFT, :3, 3] - [0.0, BOTTLE_SIZE[1] / 2, 0.0]
-            self.T_ee_bottle = np.linalg.inv(T_ee[Side.LEFT]) @ in_hand
+        closing, opening = self.grippers.update(command.grip)
+        if Side.LEFT in closing and self.state == "on_table":
+            p = T_ee[Side.LEFT, :3, 3]
+            if np.linalg.norm(p - self.grasp_point) <= GRASP_TOL:
+                self.state = "held"
+                in_hand = self.bottle.T_world_box.copy()
+                in_hand[:3, 3] = p - [0.0, BOTTLE_SIZE[1] / 2, 0.0]
+                self.T_ee_bottle = np.linalg.inv(T_ee[Side.LEFT]) @ in_hand
+            else:
+                self.missed_grasps += 1
+        if Side.LEFT in opening and self.state == "held":
+            self._put_down()
         if self.state == "held":
             self.bottle.T_world_box = T_ee[Side.LEFT] @ self.T_ee_bottle
             self._work_lid(command.t, T_ee)
         self._place_lid()
 
+    def _put_down(self) -> None:
+        """The gripper opened: the bottle stands where it is if that is on the table (its
+        bottom within GRASP_TOL of the top), else it falls over."""
+        T = self.bottle.T_world_box
+        bottom = T[2, 3] - BOTTLE_SIZE[2] / 2
+        self.state = "put_down" if abs(bottom - TABLE_TOP) <= GRASP_TOL else "dropped"
+        if self.state == "dropped":
+            T[:3, :3] = [[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]]  # on its side
+            T[2, 3] = TABLE_TOP + BOTTLE_SIZE[0] / 2
+
     def _work_lid(self, t: float, T_ee: np.ndarray) -> None:
-        top = self.bottle.centre + self.bottle.T_world_box[:3, 2] * BOTTLE_SIZE[2] / 2
-        touching = np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - top - THUMB_REACH) < LID_TOL
+        touching = np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - self._thumb_point()) < LID_TOL
         if not touching:
             self.contact = None
             return
@@ -172,6 +223,7 @@ class OpenBottle(Scenario):
             metrics={
                 "state": self.state,
                 "lid_slips": self.slips,
+                "missed_grasps": self.missed_grasps,
                 "max_bottle_motion_during_contact_mm": 1e3 * self.max_slip,
             },
         )

@@ -1,28 +1,32 @@
 """Study 2, self-handover: pick three plates with the right hand, pass each to the
 left, and drop it into a rack on the left.
 
-For each plate the operator makes the same five moves:
-1. The right hand reaches fast for the plate on the right table (``right_hand_seeking``)
-   and grips its near rim.
-2. It brings the plate to the front.
-3. The hands come together fast, ease up and meet at the operator's contact distance,
-   and hold (``self_handover``). The operator feels their own hands meet, so this step
-   is planned in their own frame: where the robot's hands end up depends on the
-   operator-vs-robot size mismatch of the relative mapping.
-4. The left hand takes the plate to its slot in the rack and lets go. The hands move
-   apart, which ends the ``self_handover`` (docs/classifier/labelling.md).
-5. The right hand goes back to rest.
+For each plate the operator (closed loop):
+1. reaches fast for the plate on the right table (``right_hand_seeking``), closes the
+   right gripper on its near rim, and goes on only once it sees the plate held (a
+   missed grasp is opened, backed off from and retried);
+2. brings the plate to the front;
+3. brings the hands together fast to their own contact distance (the person model's,
+   0-6 cm: they feel their hands meet, so this is planned in their own frame; where the
+   robot's hands end up depends on the operator-vs-robot size mismatch of the relative
+   mapping) and closes the left gripper (``self_handover``); once it sees the left hand
+   holding the plate it opens the right one (a left grasp that does not take is opened
+   and tried again once);
+4. takes the plate to its slot in the rack with the left hand, the right moving away
+   (the hands moving apart ends the ``self_handover``, docs/classifier/labelling.md),
+   and opens the left gripper;
+5. the hands go back to rest.
 
-The rules are checked at the moments the operator closes or opens a hand (the script
-knows them). Their tolerances:
-* **Grip**: the right end effector within GRIP_TOL of the plate's rim when the operator
-  closes the right hand. The plate then follows it.
-* **Pass**: the plate passes to the left hand only if, at some tick while the operator's
-  hands are together, the robot's end effectors are at most PASS_DISTANCE apart. Palm
-  centres that far apart still both reach a 22 cm plate's rim. Otherwise the right hand
-  opens at the end of the handover and the plate falls.
-* **Rack**: the left end effector within RACK_TOL of the plate's slot when the operator
-  opens the left hand. Otherwise the plate misses the rack.
+The rules fire on the end effectors and gripper commands (``Command.grip``). Their
+tolerances:
+* **Grip**: when the right gripper closes, the top plate is taken if the right end
+  effector is within GRIP_TOL of its rim.
+* **Pass**: when the left gripper closes while the right holds the plate, the left takes
+  it too if the robot's end effectors are at most PASS_DISTANCE apart (palm centres that
+  far apart still both reach a 22 cm plate's rim). A plate the right lets go of that the
+  left does not hold falls.
+* **Rack**: when the left gripper opens, the plate goes into the free slot nearest the
+  left end effector if that is within RACK_TOL; otherwise it misses the rack and falls.
 
 Success: plates in the rack (s of 3). Time: when the third plate went in.
 """
@@ -34,9 +38,10 @@ import math
 import numpy as np
 
 from qp_bimanual.command import Command
-from qp_bimanual.hands import Side
+from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, pose
+from qp_bimanual.scenarios.world import Box, GripperEdges, pose
 
 PLATES = 3
 PLATE_SIZE = (0.22, 0.22, 0.015)  # [m] drawn as a thin square
@@ -45,19 +50,20 @@ STACK = (0.46, -0.34)  # [m] plates on the right table (x, y)
 HANDOVER_POINT = (0.42, -0.02, 1.08)  # [m] where the hands meet (between them)
 RACK = (0.36, 0.36, 1.00)  # [m] first slot of the rack on the left
 RACK_PITCH = 0.04  # [m] slot spacing along x
-CONTACT_DISTANCE = 0.08  # [m] the operator's hand distance when the hands meet
 GRIP_TOL = 0.03  # [m]
 PASS_DISTANCE = 0.12  # [m]
 RACK_TOL = 0.04  # [m]
+ATTEMPTS = 3  # grasps the operator tries per plate
 
 
 class Plates(Scenario):
     name = "plates"
     target_mode = "self_handover"
+    closed_loop = True
     s_max = PLATES
     t_max = 120.0  # [s]
 
-    def script(self) -> None:
+    def setup(self) -> None:
         table_r = Box(
             "right_table", (0.4, 0.35, 0.04), pose(0.5, -0.36, TABLE_TOP - 0.02), 0xB08850
         )
@@ -72,90 +78,138 @@ class Plates(Scenario):
             Box(f"plate_{k}", PLATE_SIZE, pose(*STACK, z), 0xF0F0E8) for k, z in enumerate(heights)
         ]
         self.objects = [table_r, rack, *self.plates]
-        self.holder: list[Side | None] = [None] * PLATES
+        # who holds each plate: frozenset of sides (empty: nobody)
+        self.holders: list[frozenset[Side]] = [frozenset()] * PLATES
         self.state = ["stacked"] * PLATES
-        self.events: list[tuple[float, str, int]] = []  # (time, event, plate)
+        self.rack_slots = [np.array(RACK) + [RACK_PITCH * k, 0.0, 0.0] for k in range(PLATES)]
+        self.slot_free = [True] * PLATES
         self.t_done = math.nan
-        self.closest = [math.inf] * PLATES  # robot end-effector distance in the handover
+        self.pass_distance = [math.nan] * PLATES  # robot end-effector distance at the pass
+        self.missed_grasps = 0
         self._offset = [np.eye(4)] * PLATES
-        self._window: list[tuple[float, float]] = [(math.inf, math.inf)] * PLATES
-        self.rack_slots: list[np.ndarray] = []
+        self.grippers = GripperEdges()
 
-        op = self.operator
-        rest = op.start_position.copy()
-        op.hold(1.0)
+    def observation(self) -> dict[str, object]:
+        return {"state": list(self.state), "holders": list(self.holders)}
+
+    def _rim(self, k: int) -> np.ndarray:
+        return self.plates[k].centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
+
+    def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
         meet = np.array(HANDOVER_POINT)
-        for k, plate in enumerate(self.plates):
-            rim = plate.centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
-            self.hands_to(
-                {Side.RIGHT: rim}, label="right_hand_seeking", kind="seek", speed="reach", pause=0.3
-            )
-            self.events.append((op.duration - 0.1, "grip", k))
-            self.hands_to({Side.RIGHT: meet + [0.0, -0.12, 0.0]}, kind="bring_back")
-            seg = self.hands_meet(meet, CONTACT_DISTANCE, label="self_handover",
-                                  kind="handover", speed="reach", pause=0.4)  # fmt: skip
-            self._window[k] = (seg.start, op.duration)
-            slot = np.array(RACK) + [RACK_PITCH * k, 0.0, 0.0]
-            # the hands moving apart ends the handover (docs/classifier/labelling.md)
-            self.hands_to({Side.LEFT: slot, Side.RIGHT: meet + [0.0, -0.15, -0.02]},
-                          label="self_handover", kind="place", pause=0.3)  # fmt: skip
-            self.events.append((op.duration - 0.1, "release", k))
-            self.rack_slots.append(slot)
-            op.move({Side.LEFT: rest[Side.LEFT] + [0.0, 0.05, 0.0]}, kind="rest", pause=0.1)
-        op.move({Side.RIGHT: rest[Side.RIGHT], Side.LEFT: rest[Side.LEFT]}, kind="rest")
-        op.hold(0.5)
-        self.events.sort()
+        points = [("seek", Side.RIGHT, self._rim(k)) for k in range(PLATES)]
+        points += [("handover", side, meet) for side in SIDES]
+        return points + [("place", Side.LEFT, slot) for slot in self.rack_slots]
 
-    def write(self, command: Command) -> None:
-        T_ee, t = command.T_world_ee, command.t
-        gap = float(np.linalg.norm(T_ee[0, :3, 3] - T_ee[1, :3, 3]))
+    def program(self) -> Program:
+        op = self.operator
+        meet = np.array(HANDOVER_POINT)
+        contact = op.person.contact_distance_m
+        yield Hold(1.0)
         for k in range(PLATES):
-            lo, hi = self._window[k]
-            if lo <= t < hi:
-                self.closest[k] = min(self.closest[k], gap)
-            if lo <= t < hi and self.holder[k] == Side.RIGHT:
-                if gap <= PASS_DISTANCE:  # the left hand takes it
-                    self.holder[k] = Side.LEFT
-                    self._offset[k] = np.linalg.inv(T_ee[Side.LEFT]) @ self.plates[k].T_world_box
-            elif t >= hi and self.holder[k] == Side.RIGHT and self.state[k] == "held":
-                self._drop(k)  # the right hand opened without the left holding it
-        while self.events and self.events[0][0] <= t:
-            _, event, k = self.events.pop(0)
-            self._event(event, k, T_ee, t)
-        for k, side in enumerate(self.holder):
-            if side is not None:
+            held = False
+            for attempt in range(ATTEMPTS):
+                rim = self._rim(k)
+                if attempt == 0:
+                    yield Reach({Side.RIGHT: rim}, label="right_hand_seeking", kind="seek",
+                                speed="reach", tol=0.5 * GRIP_TOL)  # fmt: skip
+                else:
+                    yield Reach({Side.RIGHT: rim}, kind="reach_object", tol=0.5 * GRIP_TOL)
+                yield Grip((Side.RIGHT,), closed=True)
+                held = yield WaitUntil(lambda seen, k=k: Side.RIGHT in seen["holders"][k])
+                if held:
+                    break
+                yield Grip((Side.RIGHT,), closed=False)
+                yield Reach({Side.RIGHT: rim + [0.0, 0.0, 0.05]}, kind="back_off", tol=0.02)
+            if not held:
+                yield Move({Side.RIGHT: op.rest[Side.RIGHT]}, kind="rest")
+                continue
+            yield Reach({Side.RIGHT: meet + [0.0, -0.12, 0.0]}, kind="bring_back", tol=0.03)
+            # the hands meet by feel, about the midpoint the person believes maps to `meet`
+            centre = 0.5 * sum(op.belief.hand_for(meet, side) for side in (Side.LEFT, Side.RIGHT))
+            half = np.array([0.0, 0.5 * contact, 0.0])
+            targets = {Side.RIGHT: centre - half, Side.LEFT: centre + half}
+            yield Move(targets, label="self_handover", kind="handover", speed="reach")
+            taken = False
+            for _ in range(2):
+                yield Grip((Side.LEFT,), closed=True, label="self_handover")
+                taken = yield WaitUntil(
+                    lambda seen, k=k: Side.LEFT in seen["holders"][k], label="self_handover"
+                )
+                if taken:
+                    break
+                yield Grip((Side.LEFT,), closed=False, label="self_handover")
+            yield Grip((Side.RIGHT,), closed=False, label="self_handover")
+            if taken:
+                away = meet + [0.0, -0.15, -0.02]
+                yield Reach({Side.LEFT: self.rack_slots[k], Side.RIGHT: away},
+                            label="self_handover", kind="place", tol=0.5 * RACK_TOL)  # fmt: skip
+                yield Grip((Side.LEFT,), closed=False)
+            yield Move({Side.LEFT: op.rest[Side.LEFT] + [0.0, 0.05, 0.0]}, kind="rest")
+        yield Move({Side.RIGHT: op.rest[Side.RIGHT], Side.LEFT: op.rest[Side.LEFT]}, kind="rest")
+        yield Hold(0.5)
+
+    def rules(self, command: Command) -> None:
+        T_ee, t = command.T_world_ee, command.t
+        closing, opening = self.grippers.update(command.grip)
+        for side in closing:
+            self._close(side, T_ee)
+        for side in opening:
+            self._open(side, T_ee, t)
+        for k, holders in enumerate(self.holders):
+            if holders:  # the plate follows the hand that took it last
+                side = Side.LEFT if Side.LEFT in holders else Side.RIGHT
                 self.plates[k].T_world_box = T_ee[side] @ self._offset[k]
 
-    def _event(self, event: str, k: int, T_ee: np.ndarray, t: float) -> None:
-        plate = self.plates[k]
-        if event == "grip" and self.state[k] == "stacked":
-            rim = plate.centre + [-PLATE_SIZE[0] / 2, 0.0, 0.0]
-            if np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - rim) <= GRIP_TOL:
-                self.state[k], self.holder[k] = "held", Side.RIGHT
-                in_hand = plate.T_world_box.copy()
-                in_hand[:3, 3] = T_ee[Side.RIGHT, :3, 3] + [PLATE_SIZE[0] / 2, 0.0, 0.0]
-                self._offset[k] = np.linalg.inv(T_ee[Side.RIGHT]) @ in_hand
-            else:
-                self.state[k] = "missed"
-        elif event == "release" and self.holder[k] == Side.LEFT:
-            self.holder[k] = None
-            slot = self.rack_slots[k]
-            if np.linalg.norm(T_ee[Side.LEFT, :3, 3] - slot) <= RACK_TOL:
-                self.state[k] = "racked"
-                plate.T_world_box = pose(*slot)
+    def _close(self, side: Side, T_ee: np.ndarray) -> None:
+        if side == Side.RIGHT:
+            k = next((k for k, s in enumerate(self.state) if s == "stacked"), None)
+            if k is None or np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - self._rim(k)) > GRIP_TOL:
+                self.missed_grasps += 1
+                return
+            self.state[k], self.holders[k] = "held", frozenset({Side.RIGHT})
+            in_hand = self.plates[k].T_world_box.copy()
+            in_hand[:3, 3] = T_ee[Side.RIGHT, :3, 3] + [PLATE_SIZE[0] / 2, 0.0, 0.0]
+            self._offset[k] = np.linalg.inv(T_ee[Side.RIGHT]) @ in_hand
+            return
+        k = next((k for k, h in enumerate(self.holders) if h == {Side.RIGHT}), None)
+        if k is None:
+            return
+        gap = float(np.linalg.norm(T_ee[Side.LEFT, :3, 3] - T_ee[Side.RIGHT, :3, 3]))
+        self.pass_distance[k] = gap
+        if gap <= PASS_DISTANCE:
+            self.holders[k] = frozenset(SIDES)
+            self._offset[k] = np.linalg.inv(T_ee[Side.LEFT]) @ self.plates[k].T_world_box
+
+    def _open(self, side: Side, T_ee: np.ndarray, t: float) -> None:
+        for k, holders in enumerate(self.holders):
+            if side not in holders:
+                continue
+            self.holders[k] = holders - {side}
+            if self.holders[k]:
+                continue  # the other hand still holds it
+            if side == Side.RIGHT:
+                self._drop(k)  # let go before the left took it
+                continue
+            free = [j for j in range(PLATES) if self.slot_free[j]]
+            p = T_ee[Side.LEFT, :3, 3]
+            j = min(free, key=lambda j: float(np.linalg.norm(p - self.rack_slots[j])))
+            if np.linalg.norm(p - self.rack_slots[j]) <= RACK_TOL:
+                self.state[k], self.slot_free[j] = "racked", False
+                self.plates[k].T_world_box = pose(*self.rack_slots[j])
                 if sum(s == "racked" for s in self.state) == PLATES:
                     self.t_done = t
             else:
                 self._drop(k)
 
     def _drop(self, k: int) -> None:
-        self.holder[k] = None
+        self.holders[k] = frozenset()
         self.state[k] = "dropped"
         self.plates[k].T_world_box[2, 3] = PLATE_SIZE[2] / 2  # on the floor
 
     def outcome(self) -> ScenarioOutcome:
         racked = sum(s == "racked" for s in self.state)
-        finite = [d for d in self.closest if math.isfinite(d)]
+        passes = [d for d in self.pass_distance if math.isfinite(d)]
         return ScenarioOutcome(
             successes=racked,
             s_max=self.s_max,
@@ -163,7 +217,9 @@ class Plates(Scenario):
             t_max=self.t_max,
             metrics={
                 "states": ",".join(self.state),
-                # the worst plate's closest approach of the robot's hands
-                "closest_ee_distance_in_handover_mm": 1e3 * max(finite) if finite else math.nan,
+                # the worst plate's robot end-effector distance when the left closed
+                "pass_ee_distance_mm": 1e3 * max(passes) if passes else math.nan,
+                "missed_grasps": self.missed_grasps,
+                "operator_contact_distance_mm": 1e3 * self.operator.person.contact_distance_m,
             },
         )

@@ -1,8 +1,10 @@
 """Study 2, fixed offset: move a bin resting between the two hands (no grippers) from
 a table in front to a table on the left.
 
-The operator approaches the bin's two sides, closes the hands onto them, carries the bin
-(lift, move left while turning it towards the left table, lower) and lets go.
+The operator (closed loop) approaches the bin's two sides, presses the palms onto them
+(squeezing harder if it sees that the bin did not come with the hands), carries it (lift,
+move left while turning it towards the left table, lower, each leg corrected on what it
+sees of the bin), and lets go by opening the hands.
 
 Rules and their tolerances:
 * **Contact**: a palm touches a side when its end effector is within CONTACT_TOL of the
@@ -28,6 +30,7 @@ import numpy as np
 
 from qp_bimanual.command import Command
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.input.closed_loop_operator import Carry, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
 from qp_bimanual.scenarios.world import Box, PalmGrip, pose
 
@@ -43,16 +46,20 @@ SQUEEZE_TOL = 0.012  # [m]
 SLIP_TOL = 0.015  # [m]
 PLACE_HEIGHT_TOL = 0.03  # [m]
 PLACE_TOL = 0.06  # [m]
+SQUEEZE = 0.01  # [m] how far inside a side the operator aims a palm, per attempt
+ATTEMPTS = 3  # presses the operator tries
+OUT = {Side.LEFT: 1.0, Side.RIGHT: -1.0}
 
 
 class TrashBin(Scenario):
     name = "trash_bin"
     target_mode = "fixed_offset"
+    closed_loop = True
     s_max = 1
     t_max = 120.0  # [s] the paper's two-minute trial
 
-    def script(self) -> None:
-        w, h = BIN_SIZE[1], BIN_SIZE[2]
+    def setup(self) -> None:
+        h = BIN_SIZE[2]
         self.bin = Box("bin", BIN_SIZE, pose(*FRONT_BIN, TABLE_TOP + h / 2), 0x4F7F3F)
         front = Box("front_table", (0.4, 0.7, 0.04), pose(0.55, 0.0, TABLE_TOP - 0.02), 0xB08850)
         left = Box("left_table", (0.45, 0.4, 0.04), pose(0.30, 0.42, TABLE_TOP - 0.02), 0xB08850)
@@ -64,28 +71,46 @@ class TrashBin(Scenario):
         self.grip = PalmGrip(self.bin, CONTACT_TOL, SQUEEZE_TOL, SLIP_TOL)
         self.place_error = math.nan
 
-        op = self.operator
-        centre = self.bin.centre
-        y_hat = np.array([0.0, 1.0, 0.0])
-        out = {Side.LEFT: 1.0, Side.RIGHT: -1.0}
-        op.hold(1.0)
-        self.hands_to(
-            {s: centre + out[s] * (w / 2 + APPROACH_GAP) * y_hat for s in SIDES},
-            kind="approach",
-        )
-        self.hands_to({s: centre + out[s] * (w / 2) * y_hat for s in SIDES}, kind="grasp")
-        target = self.target[:3, 3]
-        lift = np.array([0.0, 0.0, LIFT])
-        turn = np.array([0.0, 0.0, LEFT_BIN[2]])
-        op.carry([(lift, np.zeros(3)), (target - centre, turn), (-lift, np.zeros(3))])
-        hands = op.position
-        y_target = self.target[:3, 1]  # the bin's width axis where it is put down
-        opened = {s: hands[s] + out[s] * RELEASE_GAP * y_target for s in SIDES}
-        op.move(opened, kind="release")
-        op.move({s: op.start_position[s] for s in SIDES}, kind="rest")
-        op.hold(0.5)
+    def observation(self) -> dict[str, object]:
+        return {"state": self.state}
 
-    def write(self, command: Command) -> None:
+    def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
+        half = 0.5 * BIN_SIZE[1]
+        faces = [("grasp", s, self.bin.centre + [0.0, OUT[s] * half, 0.0]) for s in SIDES]
+        target, y = self.target[:3, 3], self.target[:3, 1]
+        return faces + [("carry", s, target + OUT[s] * half * y) for s in SIDES]
+
+    def program(self) -> Program:
+        op = self.operator
+        w = BIN_SIZE[1]
+        centre = self.bin.centre.copy()
+        y_hat = np.array([0.0, 1.0, 0.0])
+        yield Hold(1.0)
+        faces = {s: centre + OUT[s] * (w / 2 + APPROACH_GAP) * y_hat for s in SIDES}
+        yield Reach(faces, kind="approach", tol=0.02)
+        carried = False
+        for attempt in range(ATTEMPTS):  # press the palms on, harder each time
+            press = (w / 2 - SQUEEZE * (attempt + 1)) * y_hat
+            yield Reach({s: centre + OUT[s] * press for s in SIDES}, kind="grasp",
+                        tol=0.5 * CONTACT_TOL)  # fmt: skip
+            carried = yield WaitUntil(lambda seen: seen["state"] == "carried", timeout=0.5)
+            if carried:
+                break
+        if carried:
+            target = self.target[:3, 3]
+            lift = np.array([0.0, 0.0, LIFT])
+            yield Carry(centre + lift)
+            yield Carry(target + lift, turn=np.array([0.0, 0.0, LEFT_BIN[2]]), tol=0.5 * PLACE_TOL)
+            yield Carry(target, tol=0.5 * PLACE_HEIGHT_TOL)
+        # open the hands along the bin's width axis, where it is put down
+        y_bin = self.target[:3, 1] if carried else y_hat
+        hands, apart = op.planned_position(), RELEASE_GAP * op.belief.hand_delta(y_bin)
+        opened = {s: hands[s] + OUT[s] * apart for s in SIDES}
+        yield Move(opened, kind="release")
+        yield Move({s: op.rest[s] for s in SIDES}, kind="rest")
+        yield Hold(0.5)
+
+    def rules(self, command: Command) -> None:
         T_ee = command.T_world_ee
         if self.state == "on_table" and self.grip.take(T_ee):
             self.state, self.t_grip = "carried", command.t

@@ -10,6 +10,29 @@ import numpy as np
 
 from qp_bimanual.hands import SIDES, Side
 
+GRIPPER_CLOSED = 0.8  # [-] a gripper command at or above this has the gripper closed
+GRIPPER_OPEN = 0.2  # [-] ... at or below this, open again (hysteresis between)
+
+
+class GripperEdges:
+    """Where the grippers close and open: the per-side command (``Command.grip``, 0 open
+    to 1 closed) crossing :data:`GRIPPER_CLOSED` upwards closes a gripper (the moment a
+    grasp is decided), crossing :data:`GRIPPER_OPEN` downwards opens it."""
+
+    def __init__(self) -> None:
+        self.closed = np.zeros(2, dtype=bool)
+
+    def update(self, grip: np.ndarray | None) -> tuple[list[Side], list[Side]]:
+        """(sides that closed, sides that opened) at this tick's command."""
+        g = np.zeros(2) if grip is None else np.asarray(grip, dtype=float)
+        closing = [s for s in SIDES if not self.closed[s] and g[s] >= GRIPPER_CLOSED]
+        opening = [s for s in SIDES if self.closed[s] and g[s] <= GRIPPER_OPEN]
+        for s in closing:
+            self.closed[s] = True
+        for s in opening:
+            self.closed[s] = False
+        return closing, opening
+
 
 @dataclass
 class Box:
