@@ -1,6 +1,6 @@
 """The breakfast scenario (Study 1): the three conditions run headless and order as the
 rules make them on one seed, and its rules (pour, lid, egg, one-handed bowl) behave as
-documented on hand-made end-effector poses."""
+documented on hand-made end-effector poses and gripper commands."""
 
 from __future__ import annotations
 
@@ -15,7 +15,14 @@ from qp_bimanual.geometry import axis_angle_to_matrix
 from qp_bimanual.hands import Side
 from qp_bimanual.robot import load_robot
 from qp_bimanual.scenarios import Breakfast
-from qp_bimanual.scenarios.breakfast import LID_REACH, POUR_ANGLE, PULL_RISE, SPILL_TILT, SUBTASKS
+from qp_bimanual.scenarios.breakfast import (
+    BOWL_RIM_GRIP,
+    LID_REACH,
+    POUR_ANGLE,
+    PULL_RISE,
+    SPILL_TILT,
+    SUBTASKS,
+)
 from qp_bimanual.scenarios.world import top_centre
 from tests.conftest import EETick, ready_ee, run_scenario_script
 
@@ -27,8 +34,9 @@ def _run(capsys, *args: str) -> dict:
 
 def test_breakfast_conditions_on_one_seed(capsys) -> None:
     """Oracle labels, seed 0: assisted does all 15 sub-tasks with the modes engaged and
-    the robot inside its limits; single-arm does fewer, skipping the eggs (a prop egg
-    needs two hands) and failing the standing bottle's cap; it also runs as a script."""
+    the robot inside its limits; single-arm does fewer: it does not attempt the eggs (a
+    prop egg needs two hands) and the standing bottle turns with its cap; it also runs
+    as a script."""
     assisted = _run(capsys, "--classifier", "oracle")
     assert assisted["s_max"] == len(SUBTASKS) == 15 and assisted["success"] == 15
     assert assisted["t_max"] == 600.0 and assisted["time_s"] < 600.0
@@ -36,8 +44,8 @@ def test_breakfast_conditions_on_one_seed(capsys) -> None:
     assert assisted["limit_violations"] == assisted["velocity_violations"] == 0
     single = _run(capsys, "--classifier", "oracle", "--condition", "single-arm")
     assert single["success"] < assisted["success"]
-    assert "egg_1: skipped" in single["metrics"]["failed"]
-    assert "open_juice: 0 of 3 twists (the standing bottle turned" in single["metrics"]["failed"]
+    assert "egg_1: not attempted" in single["metrics"]["failed"]
+    assert "open_juice: the standing bottle turned with its cap" in single["metrics"]["failed"]
     assert single["limit_violations"] == single["velocity_violations"] == 0
     out = run_scenario_script("breakfast", "--headless", "--classifier", "oracle")
     assert out.returncode == 0 and "15 of 15" in out.stdout, out.stderr
@@ -50,8 +58,7 @@ def breakfast() -> Breakfast:
     return Breakfast(T0, robot.description.R_world_tracking, 1.0, seed=0)
 
 
-def _ee(left, right) -> np.ndarray:
-    return EETick(0.0, left, right).T_world_ee
+FAR = np.array([0.4, 0.4, 1.0])  # [m] a hand out of the way
 
 
 def _hold_tilted(sc: Breakfast, name: str, side: Side, tilt: float, mouth: np.ndarray) -> None:
@@ -60,66 +67,89 @@ def _hold_tilted(sc: Breakfast, name: str, side: Side, tilt: float, mouth: np.nd
     T = np.eye(4)
     T[:3, :3] = axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), tilt)
     T[:3, 3] = mouth - T[:3, 2] * 0.5 * item.box.size[2]
-    item.box.T_world_box, item.holder = T, side
+    item.box.T_world_box, item.holders = T, frozenset({side})
 
 
 def test_pour_needs_an_open_container_tilted_over_the_receiver(breakfast: Breakfast) -> None:
-    over_bowl = top_centre(breakfast.items["bowl"].box) + [0.0, 0.0, 0.05]
+    """Closed, or tilted less than POUR_ANGLE, nothing runs out; tilted past it off the
+    bowl it spills (and is empty); over the bowl it pours in."""
+    salt, bowl = breakfast.items["salt"], breakfast.items["bowl"]
+    over_bowl = top_centre(bowl.box) + [0.0, 0.0, 0.05]
     _hold_tilted(breakfast, "salt", Side.LEFT, POUR_ANGLE + 0.1, over_bowl)
-    breakfast._pour_rule(Side.LEFT, "salt", "bowl", "pour_salt", 1.0)
-    assert "pour_salt" not in breakfast.done
-    assert breakfast.failed["pour_salt"] == "salt is closed"
-    breakfast.failed.clear()
-    breakfast.items["salt"].is_open = True
+    breakfast._pours(1.0)
+    assert salt.full and "pour_salt" not in breakfast.done  # closed
+    salt.is_open = True
     _hold_tilted(breakfast, "salt", Side.LEFT, POUR_ANGLE - 0.1, over_bowl)
-    breakfast._pour_rule(Side.LEFT, "salt", "bowl", "pour_salt", 1.0)
-    assert breakfast.failed.pop("pour_salt").startswith("tilted only")
+    breakfast._pours(1.0)
+    assert salt.full and "pour_salt" not in breakfast.done  # not tilted far enough
     _hold_tilted(breakfast, "salt", Side.LEFT, POUR_ANGLE + 0.1, over_bowl + [0.0, 0.2, 0.0])
-    breakfast._pour_rule(Side.LEFT, "salt", "bowl", "pour_salt", 1.0)
-    assert "off the bowl's axis" in breakfast.failed.pop("pour_salt")
+    breakfast._pours(1.0)
+    assert not salt.full and not bowl.full
+    assert breakfast.why["pour_salt"] == "poured salt beside"
+    salt.full = True
     _hold_tilted(breakfast, "salt", Side.LEFT, POUR_ANGLE + 0.1, over_bowl)
-    breakfast._pour_rule(Side.LEFT, "salt", "bowl", "pour_salt", 2.0)
-    assert breakfast.done["pour_salt"] == 2.0
-    assert not breakfast.items["salt"].full and breakfast.items["bowl"].full
+    breakfast._pours(2.0)
+    assert breakfast.done["pour_salt"] == 2.0 and not salt.full and bowl.full
+
+
+def test_a_stream_falls_into_the_first_rim_it_meets(breakfast: Breakfast) -> None:
+    """Cup B poured over cup A held above the bowl fills cup A (mix_2 after mix_1), not
+    the bowl below it."""
+    cup_a, cup_b = breakfast.items["cup_A"], breakfast.items["cup_B"]
+    bowl = top_centre(breakfast.items["bowl"].box)
+    cup_a.box.T_world_box[:3, 3] = bowl + [0.0, 0.0, 0.1]
+    cup_a.holders, cup_a.full, cup_b.full = frozenset({Side.LEFT}), False, True
+    breakfast.done["mix_1"] = 1.0
+    _hold_tilted(breakfast, "cup_B", Side.RIGHT, POUR_ANGLE + 0.1,
+                 top_centre(cup_a.box) + [0.0, 0.0, 0.03])  # fmt: skip
+    breakfast._pours(3.0)
+    assert cup_a.full and not breakfast.items["bowl"].full and breakfast.done["mix_2"] == 3.0
 
 
 def test_pull_off_lid_needs_the_other_hand_holding_the_canister(breakfast: Breakfast) -> None:
-    """A pull on a standing canister's lid fails (it comes up with the lid); with the
-    left hand holding it still, a pull of PULL_RISE takes the lid off into the hand."""
+    """The right gripper closed on a standing canister's lid and pulled up: it comes up
+    with the lid. With the left hand holding it, a pull of PULL_RISE takes the lid off
+    into the right hand."""
     lid = top_centre(breakfast.items["peppers"].box) + LID_REACH
-    far = np.array([0.4, 0.4, 1.0])
     risen = lid + [0.0, 0.0, PULL_RISE + 0.01]
-    breakfast._touch_lid("peppers", _ee(far, lid))
-    breakfast._lid_done("peppers", "pull", "open_peppers", _ee(far, risen), 1.0, last=True)
-    assert breakfast.failed.pop("open_peppers") == "the standing canister came up with its lid"
-    breakfast.items["peppers"].holder = Side.LEFT
-    breakfast._touch_lid("peppers", _ee(far, lid))
-    breakfast._lid_done("peppers", "pull", "open_peppers", _ee(far, lid + [0, 0, 0.02]), 1.0, True)
-    assert breakfast.failed.pop("open_peppers").startswith("pulled only 20 mm")
-    breakfast._touch_lid("peppers", _ee(far, lid))
-    breakfast._lid_done("peppers", "pull", "open_peppers", _ee(far, risen), 2.0, last=True)
-    assert breakfast.done["open_peppers"] == 2.0 and breakfast.items["peppers"].is_open
+    breakfast.write(EETick(0.0, FAR, lid))
+    breakfast.write(EETick(0.1, FAR, lid, grip=(0.0, 1.0)))
+    breakfast.write(EETick(0.2, FAR, risen, grip=(0.0, 1.0)))
+    assert breakfast.why["open_peppers"] == "the standing canister came up with its lid"
+    assert breakfast.lid_state["peppers"] == "on"
+    breakfast.write(EETick(0.3, FAR, lid))  # let go
+    breakfast.items["peppers"].holders = frozenset({Side.LEFT})
+    breakfast.write(EETick(0.4, FAR, lid, grip=(0.0, 1.0)))
+    breakfast.write(EETick(0.5, FAR, lid + [0.0, 0.0, 0.02], grip=(0.0, 1.0)))
+    assert breakfast.lid_state["peppers"] == "on"  # pulled only 2 cm
+    breakfast.write(EETick(0.6, FAR, risen, grip=(0.0, 1.0)))
+    assert breakfast.done["open_peppers"] == 0.6 and breakfast.items["peppers"].is_open
     assert breakfast.lid_state["peppers"] == "in_hand"
 
 
 def test_egg_needs_the_hands_to_meet_and_opens_over_the_bowl(breakfast: Breakfast) -> None:
+    """The left gripper closing 20 cm from the right hand takes nothing; within
+    MEET_DISTANCE it takes the other half, and pulling apart over the bowl opens it."""
     egg = breakfast.items["egg_1"]
-    egg.holder = Side.RIGHT
     over = top_centre(breakfast.items["bowl"].box) + [0.0, 0.0, 0.1]
-    apart = 0.2
-    breakfast._meet_egg("egg_1", _ee(over + [0, apart / 2, 0], over - [0, apart / 2, 0]))
-    breakfast._crack("egg_1", 1.0)
-    assert breakfast.failed["egg_1"] == "hands did not meet (closest 200 mm)"
-    egg2 = breakfast.items["egg_2"]
-    egg2.holder = Side.RIGHT
-    breakfast._meet_egg("egg_2", _ee(over + [0, 0.04, 0], over - [0, 0.04, 0]))
-    breakfast._crack("egg_2", 3.0)
-    assert breakfast.done["egg_2"] == 3.0
+    breakfast.write(EETick(0.0, FAR, egg.box.centre, grip=(0.0, 1.0)))  # the right takes it
+    assert egg.holders == {Side.RIGHT}
+    breakfast.write(EETick(0.1, over + [0, 0.1, 0], over - [0, 0.1, 0], grip=(1.0, 1.0)))
+    assert egg.holders == {Side.RIGHT}
+    assert breakfast.why["egg_1"] == "the hands were 200 mm apart"
+    breakfast.write(EETick(0.2, over + [0, 0.1, 0], over - [0, 0.1, 0], grip=(0.0, 1.0)))
+    breakfast.write(EETick(0.3, over + [0, 0.04, 0], over - [0, 0.04, 0], grip=(1.0, 1.0)))
+    assert egg.holders == {Side.LEFT, Side.RIGHT} and "egg_1" not in breakfast.done
+    breakfast.write(EETick(0.4, over + [0, 0.1, 0], over - [0, 0.1, 0], grip=(1.0, 1.0)))
+    assert breakfast.done["egg_1"] == 0.4 and egg.gone
 
 
 def test_one_handed_bowl_spills_when_tilted(breakfast: Breakfast) -> None:
     bowl = breakfast.items["bowl"]
-    bowl.holder, bowl.max_tilt = Side.RIGHT, SPILL_TILT + math.radians(2.0)
-    breakfast._release_rim(5.0)
-    assert breakfast.failed["move_bowl"].startswith("spilled: tilted 17 deg")
+    rim = bowl.box.centre + BOWL_RIM_GRIP
+    breakfast.write(EETick(0.0, FAR, rim, grip=(0.0, 1.0)))  # gripped by the rim
+    assert bowl.holders == {Side.RIGHT}
+    bowl.max_tilt = SPILL_TILT + math.radians(2.0)
+    breakfast.write(EETick(0.1, FAR, rim))
+    assert breakfast.why["move_bowl"].startswith("spilled: tilted 17 deg")
     assert "move_bowl" not in breakfast.done

@@ -220,3 +220,31 @@ def test_a_program_that_yields_something_else_is_a_clear_error() -> None:
     op = _operator()
     with pytest.raises(ConfigError, match="not a step"):
         _run(op, iter(["reach the cup"]), duration=0.1)
+
+
+def _alternating(k: float, label: str = "null"):
+    """The left hand works, then at once the right: (times, hands)."""
+    op = _operator(seed=5, mirror=k)
+    start = op.start_position
+    program = iter([
+        Hold(0.3),
+        Move({Side.LEFT: start[Side.LEFT] + [0.25, 0.05, 0.1]}, label=label, pause=0.0),
+        Move({Side.RIGHT: start[Side.RIGHT] + [0.25, -0.05, 0.1]}, label=label),
+        Hold(1.0),
+    ])  # fmt: skip
+    return _run(op, program, duration=8.0)[:2]
+
+
+def test_mirror_movement_follows_the_motor_plan_never_the_labels_and_never_snaps() -> None:
+    """The same motion labelled as a hold or as null is disturbed the same, sample for
+    sample; when the other hand starts its own run at once, the first still hand's
+    offset fades out (a snap would read as a tracker jump)."""
+    _, as_null = _alternating(0.3)
+    _, as_hold = _alternating(0.3, label="left_hand_fixed")
+    np.testing.assert_array_equal(as_null, as_hold)
+    _, still = _alternating(0.0)
+    assert np.abs(as_null - still).max() > 0.05  # the disturbance is there
+    steps = np.linalg.norm(np.diff(as_null, axis=0), axis=2)
+    assert steps.max() < 0.02  # [m] per 10 ms: nothing near a 2 m/s jump
+    with pytest.raises(ConfigError, match="mirror_coupling must be in"):
+        _operator(mirror=1.5)

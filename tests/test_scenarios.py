@@ -295,15 +295,10 @@ def _runs(labels: list[str], label: str) -> list[tuple[int, int]]:
 
 
 def _operator_motion(name: str):
-    """The operator's labelled hand motion in scenario ``name`` (seed 0): the script's
-    trajectory, or what the closed-loop operator did in a run (oracle labels)."""
+    """The operator's labelled hand motion in scenario ``name`` (seed 0): what the
+    closed-loop operator did in a run (oracle labels)."""
     from qp_bimanual.runs import RunSpec, build_controller, execute, make_scenario
 
-    if not scenario_class(name).closed_loop:
-        robot = load_robot("qpb-torso")
-        return scenario_class(name)(
-            ready_ee(), robot.description.R_world_tracking, 1.0, seed=0
-        ).trajectory
     spec = RunSpec(classifier="oracle")
     controller = build_controller(spec)
     scenario = make_scenario(spec, controller, name)

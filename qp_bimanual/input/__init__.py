@@ -14,7 +14,6 @@ from qp_bimanual.input.simulated_operator import (
     OperatorStyle,
     SimulatedOperator,
     SimulatedOperatorSource,
-    TaskOperator,
     generate_dataset,
     min_jerk,
 )
@@ -45,7 +44,6 @@ __all__ = [
     "OperatorStyle",
     "SimulatedOperator",
     "SimulatedOperatorSource",
-    "TaskOperator",
     "generate_dataset",
     "HAND_COLUMNS",
     "LABEL_COLUMN",

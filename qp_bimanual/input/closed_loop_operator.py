@@ -444,7 +444,7 @@ class ClosedLoopOperator:
         self.log: list[StepRecord] = []
         # mirror movement: the still hand, the working hand's start, the fading offset
         self._mirror_run: tuple[Side, np.ndarray] | None = None
-        self._mirror_fade: tuple[Side, float, np.ndarray] | None = None
+        self._mirror_fades: list[tuple[Side, float, np.ndarray]] = []
         self._t = 0.0
         self._samples: list[tuple[float, np.ndarray, np.ndarray, str, np.ndarray]] = []
 
@@ -530,6 +530,12 @@ class ClosedLoopOperator:
         i = self._seen_index(self._t)
         return None if i is None else self._seen_state[i]
 
+    def seen_hands(self) -> np.ndarray | None:
+        """(2, 3) [m, robot world] the robot's end effectors as the person sees them now
+        (``None`` before any)."""
+        i = self._seen_index(self._t)
+        return None if i is None else self._seen_p[i].copy()
+
     def _seen_robot(self, t: float) -> tuple[np.ndarray, np.ndarray] | None:
         """Seen end-effector positions (2, 3) [m] and speeds (2,) [m/s]."""
         i = self._seen_index(t)
@@ -552,7 +558,7 @@ class ClosedLoopOperator:
         except StopIteration:
             self._step = None
             self._finished_at = t
-            self._end_mirror_run(t, None)
+            self._end_mirror_run(t)
             return
         self._step, self._step_start = step, t
         self._begin(step, t)
@@ -769,29 +775,32 @@ class ClosedLoopOperator:
             still = working.other
             if self._mirror_run is not None and self._mirror_run[0] == still:
                 return
-            self._end_mirror_run(t, still)
+            self._end_mirror_run(t)
             self._mirror_run = (still, self._nominal(t)[0][working].copy())
         else:
-            self._end_mirror_run(t, None)
+            self._end_mirror_run(t)
 
-    def _end_mirror_run(self, t: float, next_still: Side | None) -> None:
+    def _end_mirror_run(self, t: float) -> None:
         if self._mirror_run is None:
             return
         still, _ = self._mirror_run
-        offset = self._mirror_offset(t, self._nominal(t)[0])
+        still_position = self._nominal(t)[0]
+        run_offset = self._mirror_offset(t, still_position) - self._fading(t)
         self._mirror_run = None
-        self._mirror_fade = (still, t, offset[still].copy())
+        self._mirror_fades.append((still, t, run_offset[still].copy()))
+
+    def _fading(self, t: float) -> np.ndarray:
+        """(2, 3) [m] what is left of ended runs' offsets, each fading out linearly over
+        MIRROR_FADE (so that an offset never snaps back)."""
+        out = np.zeros((2, 3))
+        self._mirror_fades = [f for f in self._mirror_fades if t - f[1] < MIRROR_FADE]
+        for side, t_end, offset in self._mirror_fades:
+            out[side] += (1.0 - (t - t_end) / MIRROR_FADE) * offset
+        return out
 
     def _mirror_offset(self, t: float, position: np.ndarray) -> np.ndarray:
         """(2, 3) [m] the still hand's mirror movement at ``t``."""
-        out = np.zeros((2, 3))
-        if self._mirror_fade is not None:
-            side, t_end, offset = self._mirror_fade
-            fade = 1.0 - (t - t_end) / MIRROR_FADE
-            if fade > 0.0:
-                out[side] += fade * offset
-            else:
-                self._mirror_fade = None
+        out = self._fading(t)
         if self._mirror_run is not None:
             still, work_start = self._mirror_run
             out[still] += self.mirror_coupling * _MIRROR * (position[still.other] - work_start)

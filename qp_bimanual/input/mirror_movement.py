@@ -9,17 +9,15 @@ run in which one hand stays still while the other works, the still hand is displ
 
 (the working hand's displacement since the run began, mirrored about the sagittal x–z
 plane of the tracking frame), and after the run the offset fades out linearly over
-:data:`MIRROR_FADE`. The scenarios' operator applies it wherever its motor plan keeps
-one hand still while the other moves (:func:`add_mirror_movement_during`, the
-``--mirror-coupling`` disturbance: never keyed on the labels the oracle reads), and
-training augmentation where a recording's labels mark a hold
-(:func:`add_mirror_movement`), so that a holding hand need not be perfectly still to be
-recognised.
+:data:`MIRROR_FADE`. The scenarios' closed-loop operator applies the same law online
+wherever its motor plan keeps one hand still while the other moves (the
+``--mirror-coupling`` disturbance, never keyed on the labels the oracle reads:
+:mod:`qp_bimanual.input.closed_loop_operator`), and training augmentation where a
+recording's labels mark a hold (:func:`add_mirror_movement`), so that a holding hand need
+not be perfectly still to be recognised.
 """
 
 from __future__ import annotations
-
-from collections.abc import Sequence
 
 import numpy as np
 
@@ -49,27 +47,6 @@ def add_mirror_movement(trajectory: HandTrajectory, k: float) -> None:
         if held is not None:
             runs.append((i, j, held))
         i = j
-    _add_runs(trajectory, k, runs)
-
-
-def add_mirror_movement_during(
-    trajectory: HandTrajectory, k: float, spans: Sequence[tuple[float, float, Side]]
-) -> None:
-    """Add the mirror movement of gain ``k`` to ``trajectory``'s positions in place during
-    the time ``spans`` (start [s], end [s], the still hand) of a motor plan: wherever one
-    hand stays still while the other moves, whatever the recording's labels say.
-    Adjacent spans of the same still hand are one run (the offset builds on the working
-    hand's displacement since the run began)."""
-    if k == 0.0 or not spans:
-        return
-    t = trajectory.t
-    runs: list[tuple[int, int, Side]] = []
-    for start, end, held in sorted(spans, key=lambda span: span[0]):
-        i, j = int(np.searchsorted(t, start)), int(np.searchsorted(t, end))
-        if runs and runs[-1][2] == held and runs[-1][1] >= i:
-            runs[-1] = (runs[-1][0], max(j, runs[-1][1]), held)
-        elif j > i:
-            runs.append((i, j, held))
     _add_runs(trajectory, k, runs)
 
 

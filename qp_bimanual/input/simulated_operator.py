@@ -57,7 +57,7 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, fields
 from functools import partial
 from pathlib import Path
@@ -71,7 +71,6 @@ from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.guards import tick_count
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.mirror_movement import add_mirror_movement_during
 from qp_bimanual.input.operator_dataset import MANIFEST_NAME, class_counts, write_operator_dataset
 from qp_bimanual.input.sources import ReplaySource
 from qp_bimanual.input.trajectory_file import HandTrajectory
@@ -1667,167 +1666,6 @@ def _sample(segments: Sequence[_Segment], t: np.ndarray, noise: PersonNoise) -> 
         sign = np.where(np.cumsum(flip) % 2 == 1, -1.0, 1.0)
         quat[:, side] = q * sign[:, None]
     return HandTrajectory.from_arrays(t, position, quat, labels)
-
-
-SPEEDS = ("transition", "reach", "carry")  # named peak-speed ranges of TaskOperator moves
-
-
-class TaskOperator:
-    """A simulated person performing a *scripted* task: the scenarios' operator.
-
-    The same person model as :class:`SimulatedOperator` (style-scaled speeds, skewed
-    velocity profiles, timing variability, tremor, drift), with the targets given by the
-    task instead of the random grammar. Build the script with :meth:`move`,
-    :meth:`carry` and :meth:`hold` (each appends one labelled segment, starting where the
-    last one ended), then sample it with :meth:`generate`. Positions are in the
-    operator's tracking frame [m]; the operator starts at their rest pose.
-
-    Aiming is imperfect: each move lands ``aim_error`` (RMS, m, per hand) off its target
-    and a corrective submovement removes ``correction`` of that error before the hands
-    stop, as people correct a reach with visual feedback.
-
-    ``mirror_coupling`` k models sympathetic (mirror) movement of a still hand: during
-    every run of moves that keep one hand still while the other moves (whatever their
-    labels) the still hand also moves by k·M·(p_work(t) − p_work(t_start)), the working
-    hand's displacement since the run began mirrored about the sagittal plane (M =
-    diag(1, −1, 1), tracking frame), fading out after the run
-    (:mod:`qp_bimanual.input.mirror_movement`). k = 0 (default) is a perfectly still
-    hand (tremor and drift only).
-    """
-
-    def __init__(
-        self,
-        style: OperatorStyle,
-        seed: int,
-        config: GeneratorConfig | None = None,
-        aim_error: float = 0.0,
-        correction: float = 0.8,
-        mirror_coupling: float = 0.0,
-    ) -> None:
-        if not isinstance(style, OperatorStyle):
-            raise ConfigError(f"style must be an OperatorStyle, got {type(style)!r}")
-        self.style = style
-        self.seed = _check_seed(seed)
-        self.config = config if config is not None else GeneratorConfig()
-        if not (math.isfinite(aim_error) and aim_error >= 0.0):
-            raise ConfigError(f"aim_error must be >= 0 m, got {aim_error!r}")
-        if not 0.0 <= correction <= 1.0:
-            raise ConfigError(f"correction must be in [0, 1], got {correction!r}")
-        if not (math.isfinite(mirror_coupling) and 0.0 <= mirror_coupling <= 1.0):
-            raise ConfigError(f"mirror_coupling must be in [0, 1], got {mirror_coupling!r}")
-        self.aim_error, self.correction = aim_error, correction
-        self.mirror_coupling = mirror_coupling
-        # (start [s], end [s], still hand) of every move that keeps one hand still
-        self._still_spans: list[tuple[float, float, Side]] = []
-        self._planner = _Planner(style, self.config, self._rng(0))
-        self.start_position = self._planner.pos.copy()  # (2, 3) [m] at t = 0
-
-    def _rng(self, stream: int) -> np.random.Generator:
-        return np.random.default_rng(np.random.SeedSequence([self.seed, stream]))
-
-    @property
-    def position(self) -> np.ndarray:
-        """(2, 3) nominal hand positions [m] at the end of the script so far."""
-        return self._planner.pos.copy()
-
-    @property
-    def duration(self) -> float:
-        """Length of the script so far [s]."""
-        return self._planner.t
-
-    def _emit(self, kind: str, label: str, end: float, motion: _Motion) -> SegmentInfo:
-        try:
-            seg = self._planner._emit(kind, label, end, motion)
-        except _Infeasible:
-            raise ConfigError(
-                f"task step {kind!r} leaves the operator's workspace or brings the hands "
-                "closer than min_hand_distance; move the task's targets"
-            ) from None
-        return SegmentInfo(seg.kind, seg.label, seg.start, seg.start + seg.duration, None)
-
-    def move(
-        self,
-        targets: Mapping[Side, np.ndarray],
-        label: str = NULL_LABEL,
-        kind: str = "move",
-        speed: str = "transition",
-        turn: Mapping[Side, np.ndarray] | None = None,
-        pause: float = 0.2,
-    ) -> SegmentInfo:
-        """The hands in ``targets`` move there (the others stay still), each with a
-        profiled move at a ``speed`` drawn from the named range (``transition``,
-        ``reach`` or ``carry`` peak speeds of the config, × the style), turning by the
-        world rotation vectors in ``turn``; then a ``pause`` [s] (timing-varied)."""
-        if speed not in SPEEDS:
-            raise ConfigError(f"speed must be one of {SPEEDS}, got {speed!r}")
-        pl, c = self._planner, self.config
-        speed_range = {
-            "transition": c.transition_peak_speed,
-            "reach": c.reach_peak_speed,
-            "carry": c.carry_peak_speed,
-        }[speed]
-        plans = [_STILL, _STILL]
-        for side, target in targets.items():
-            target = np.asarray(target, dtype=float)
-            miss = pl.rng.normal(0.0, self.aim_error / math.sqrt(3.0), 3)
-            dr = np.zeros(3) if turn is None or side not in turn else np.asarray(turn[side])
-            main = pl._move(target + miss - pl.pos[side], pl._speed(speed_range), 0.0, dr)
-            moves = [main]
-            if self.aim_error > 0.0 and self.correction > 0.0:
-                fix = -self.correction * miss
-                start = main.start + 0.8 * main.duration
-                moves.append(_Move(start, pl.rng.uniform(0.25, 0.4), fix, np.zeros(3)))
-            plans[side] = _HandPlan(tuple(moves))
-        end = max(plan.end for plan in plans) + pl._time(pause)
-        segment = self._emit(kind, label, end, _HandsMotion(tuple(plans)))
-        if len(targets) == 1:  # one hand works, the other stays: its mirror movement
-            (working,) = targets
-            self._still_spans.append((segment.start, segment.end, Side(working).other))
-        return segment
-
-    def carry(
-        self, moves: Sequence[tuple[np.ndarray, np.ndarray]], kind: str = "carry"
-    ) -> SegmentInfo:
-        """Both hands carry one rigid object (``fixed_offset``): overlapping
-        submovements of its centre by ``dc`` [m] turning it about its centre by the world
-        rotation vector ``dr`` [rad], at carry speeds."""
-        pl = self._planner
-        out: list[_Move] = []
-        t0 = 0.0
-        for dc, dr in moves:
-            move = pl._move(np.asarray(dc, float), pl._speed(self.config.carry_peak_speed), t0,
-                            np.asarray(dr, float), min_duration=0.6)  # fmt: skip
-            out.append(move)
-            t0 = move.start + move.duration * pl.rng.uniform(0.6, 0.85)
-        if not out:
-            raise ConfigError("carry needs at least one (dc, dr) submovement")
-        end = max(m.end for m in out) + pl._time(0.1)
-        return self._emit(kind, _FIXED, end, _RigidMotion(tuple(out)))
-
-    def hold(self, duration: float, label: str = NULL_LABEL, kind: str = "idle") -> SegmentInfo:
-        """Both hands still for ``duration`` [s] (tremor and drift only)."""
-        duration = _check_positive("duration", duration)
-        return self._emit(kind, label, duration, _HandsMotion((_STILL, _STILL)))
-
-    def plan(self) -> tuple[SegmentInfo, ...]:
-        """The script's segments so far."""
-        return tuple(
-            SegmentInfo(s.kind, s.label, s.start, s.start + s.duration, s.active)
-            for s in self._planner.segments
-        )
-
-    def generate(
-        self, rate_hz: float = 100.0, jitter: float = 0.0, drop_probability: float = 0.0
-    ) -> HandTrajectory:
-        """The script sampled at ``rate_hz`` (jitter and drops as in
-        :meth:`SimulatedOperator.generate`), with the person's tremor and drift."""
-        if not self._planner.segments:
-            raise ConfigError("the task script is empty: add moves before generating")
-        t = _sample_times(self.duration, rate_hz, jitter, drop_probability, self._rng)
-        out = _sample(self._planner.segments, t, PersonNoise(self.style, self.config, self._rng(1)))
-        if self.mirror_coupling > 0.0:
-            add_mirror_movement_during(out, self.mirror_coupling, self._still_spans)
-        return out
 
 
 class SimulatedOperatorSource(ReplaySource):

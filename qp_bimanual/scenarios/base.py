@@ -1,26 +1,18 @@
 """What every scenario is: a simulated operator performing a task in front of the robot,
 a world of objects with kinematic success rules, and the paper's measures.
 
-The scenario is a command sink: each tick it applies its rules to the reached
-end-effector poses and gripper commands. Its operator is one of two kinds:
-
-* **closed loop** (``closed_loop = True``): a
-  :class:`~qp_bimanual.input.closed_loop_operator.ClosedLoopOperator` stepped with the
-  control loop. It sees the robot and the objects through a visuomotor delay (the
-  scenario reports them after its rules ran, :meth:`Scenario.observation`), aims through
-  its own *mis-calibrated* belief of the mapping and corrects from what it sees, waits
-  for a grasp to hold and retries a failed one. The scenario builds its world in
-  :meth:`Scenario.setup` and the task in :meth:`Scenario.program`; every success and its
-  time come from the rules firing on the robot's and objects' states.
-* **scripted** (the rest): :meth:`Scenario.script` plans the operator's whole motion
-  before the run, mapping each robot-world target into the tracking frame through the
-  exact inverse of the mapping latched at the first sample, p_goal = EE₀ + s·R·(H − H₀),
-  with the aiming errors and corrections of :class:`~qp_bimanual.input.TaskOperator`.
+The operator is a :class:`~qp_bimanual.input.closed_loop_operator.ClosedLoopOperator`
+stepped with the control loop: it sees the robot and the objects through a visuomotor
+delay (the scenario reports them after its rules ran, :meth:`Scenario.observation`),
+aims through its own *mis-calibrated* belief of the mapping and corrects from what it
+sees, waits for a grasp to hold and retries a failed one. The scenario builds its world
+in :meth:`Scenario.setup` and the task in :meth:`Scenario.program`. It is a command sink:
+each tick it applies its rules to the reached end-effector poses and gripper commands,
+so every success and its time come from the robot's and objects' states in the run.
 """
 
 from __future__ import annotations
 
-import math
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import ClassVar
@@ -30,17 +22,15 @@ import numpy as np
 from qp_bimanual.command import Command
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input import GeneratorConfig, OperatorStyle, ReplaySource, TaskOperator
+from qp_bimanual.input import GeneratorConfig, OperatorStyle
 from qp_bimanual.input.closed_loop_operator import (
     ClosedLoopConfig,
     ClosedLoopOperator,
     ClosedLoopPerson,
     Program,
 )
-from qp_bimanual.input.simulated_operator import SegmentInfo
-from qp_bimanual.scenarios.world import Box
+from qp_bimanual.scenarios.world import Box, GripperEdges
 
-AIM_ERROR = 0.01  # [m] RMS miss of a reach before the visual correction (per hand)
 # A standing person's reach [m, tracking frame]: the task decides where the hands go, so
 # the operator's workspace guard is their reach, not the generator's default box (which
 # keeps its *random* tasks in a comfortable region in front of the chest).
@@ -67,21 +57,22 @@ class ScenarioOutcome:
 
 class Scenario(ABC):
     """A task. Subclasses set the class constants (``target_mode``: the assistance
-    family a Study 2 task targets; ``closed_loop``: which operator), build ``objects``
-    and the task (closed loop: :meth:`setup` and :meth:`program`; scripted:
-    :meth:`script`), apply their rules in :meth:`rules` and report in :meth:`outcome`.
+    family a Study 2 task targets), build ``objects`` and the task's state in
+    :meth:`setup`, the operator's task in :meth:`program`, apply their rules in
+    :meth:`rules` and report in :meth:`outcome`.
 
     Args:
         T_world_ee0: (2, 4, 4) the robot's end effectors at the start (ready pose).
         R_world_tracking: (3, 3) tracking → robot world rotation of the mapping.
         motion_scale: s of the mapping.
-        seed: draws the operator (style and motion); same seed, same run.
+        seed: draws the operator (person model and closed-loop person); same seed,
+            same run.
         arms: the arms the operator controls (``(Side.RIGHT,)`` in the single-arm
             condition). A task with a one-handed strategy uses it when the left arm is
             not controlled; the others ignore it.
         mirror_coupling: wherever the operator keeps one hand still while the other
             works, the still hand makes this fraction of the working hand's motion too,
-            mirrored (:class:`~qp_bimanual.input.TaskOperator`; default 0: a still hand).
+            mirrored (default 0: a still hand).
     """
 
     name: ClassVar[str]
@@ -89,7 +80,6 @@ class Scenario(ABC):
     t_max: ClassVar[float]  # [s]
     # the assistance family a Study 2 task targets (None: a Study 1 task)
     target_mode: ClassVar[str | None] = None
-    closed_loop: ClassVar[bool] = False
 
     def __init__(
         self,
@@ -97,7 +87,6 @@ class Scenario(ABC):
         R_world_tracking: np.ndarray,
         motion_scale: float,
         seed: int,
-        rate_hz: float = 100.0,
         arms: tuple[Side, ...] = SIDES,
         mirror_coupling: float = 0.0,
     ) -> None:
@@ -108,62 +97,27 @@ class Scenario(ABC):
         self.scale = float(motion_scale)
         config = GeneratorConfig(workspace_min=OPERATOR_REACH[0], workspace_max=OPERATOR_REACH[1])
         style = OperatorStyle.sample(np.random.default_rng([seed, 77]), config)
-        self.objects: list[Box] = []
-        if self.closed_loop:
-            person = ClosedLoopPerson.sample(np.random.default_rng([seed, 78]), ClosedLoopConfig())
-            self.operator = ClosedLoopOperator(
-                style, person, seed, self.T_world_ee0, self.R, self.scale, self.t_max,
-                config, mirror_coupling,
-            )  # fmt: skip
-            self.H0 = self.operator.start_position
-            self.setup()
-            self._check_reach()
-            self.operator.start(self.program())
-            return
-        self.operator = TaskOperator(
-            style, seed, config, aim_error=AIM_ERROR, mirror_coupling=mirror_coupling
-        )
+        person = ClosedLoopPerson.sample(np.random.default_rng([seed, 78]), ClosedLoopConfig())
+        self.operator = ClosedLoopOperator(
+            style, person, seed, self.T_world_ee0, self.R, self.scale, self.t_max,
+            config, mirror_coupling,
+        )  # fmt: skip
         self.H0 = self.operator.start_position
-        try:
-            self.script()
-        except ConfigError as exc:
-            raise ConfigError(
-                f"scenario {self.name}: {exc} (the task is laid out for the default robot's "
-                "workspace; this robot's mapping puts a target outside the operator's reach)"
-            ) from None
-        if self.operator.duration > self.t_max:
-            raise ConfigError(
-                f"scenario {self.name}: the operator's script lasts "
-                f"{self.operator.duration:.1f} s, more than t_max = {self.t_max:g} s"
-            )
-        self.trajectory = self.operator.generate(rate_hz)
+        self.objects: list[Box] = []
+        self._grippers = GripperEdges()
+        self.setup()
+        self._check_reach()
+        self.operator.start(self.program())
 
     def to_operator(self, p_world: np.ndarray, side: Side) -> np.ndarray:
         """Where ``side``'s hand must be (tracking frame, m) for its goal to be at
-        ``p_world``: H₀ + Rᵀ (p − EE₀) / s."""
+        ``p_world`` through the controller's mapping: H₀ + Rᵀ (p − EE₀) / s."""
         return self.H0[side] + self.R.T @ (np.asarray(p_world) - self.T_world_ee0[side, :3, 3]) / (
             self.scale
         )
 
-    def hands_to(self, targets_world: dict[Side, np.ndarray], **move) -> None:
-        """Operator move whose mapped goals land on ``targets_world``."""
-        targets = {side: self.to_operator(p, side) for side, p in targets_world.items()}
-        self.operator.move(targets, **move)
-
-    def hands_meet(self, p_world: np.ndarray, contact: float, **move) -> SegmentInfo:
-        """Operator move bringing the hands together, ``contact`` [m] apart along the
-        tracking y, about the midpoint of where each hand would be for its goal to be
-        at ``p_world``. The operator feels their own hands meet, so this is planned in
-        the tracking frame: where the robot's hands end up depends on the operator-vs-
-        robot size mismatch of the relative mapping."""
-        centre = 0.5 * (
-            self.to_operator(p_world, Side.RIGHT) + self.to_operator(p_world, Side.LEFT)
-        )
-        half = np.array([0.0, 0.5 * contact, 0.0])
-        return self.operator.move({Side.RIGHT: centre - half, Side.LEFT: centre + half}, **move)
-
     def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
-        """Closed-loop scenarios: the task's key points (step name, the hand, robot-world
+        """The task's key points (step name, the hand, robot-world
         position [m]) the operator's hands must be able to reach."""
         return []
 
@@ -181,24 +135,18 @@ class Scenario(ABC):
                     "workspace; this robot's mapping puts it out of reach)"
                 )
 
-    def source(self) -> ClosedLoopOperator | ReplaySource:
+    def source(self) -> ClosedLoopOperator:
         """The operator as the run's hand source."""
-        if self.closed_loop:
-            return self.operator
-        return ReplaySource(self.trajectory, max_sample_age=math.inf)
+        return self.operator
 
-    def script(self) -> None:
-        """Scripted scenarios: build ``self.objects`` and the operator's moves."""
-        raise NotImplementedError(f"scenario {self.name} has no script")
-
+    @abstractmethod
     def setup(self) -> None:
-        """Closed-loop scenarios: build ``self.objects`` and the task's state."""
-        raise NotImplementedError(f"scenario {self.name} has no setup")
+        """Build ``self.objects`` and the task's state."""
 
+    @abstractmethod
     def program(self) -> Program:
-        """Closed-loop scenarios: the operator's task, a generator of steps
+        """The operator's task, a generator of steps
         (:mod:`qp_bimanual.input.closed_loop_operator`)."""
-        raise NotImplementedError(f"scenario {self.name} has no program")
 
     def observation(self) -> dict[str, object]:
         """What the operator sees of the objects this tick (a snapshot: the operator
@@ -206,19 +154,33 @@ class Scenario(ABC):
         return {}
 
     def write(self, command: Command) -> None:
-        """One tick: the rules, then (closed loop) what the operator sees."""
+        """One tick: the grippers that closed or opened (:meth:`gripper_closed`,
+        :meth:`gripper_opened`), the rules, then what the operator sees."""
+        closing, opening = self._grippers.update(command.grip)
+        for side in closing:
+            self.gripper_closed(side, command)
+        for side in opening:
+            self.gripper_opened(side, command)
         self.rules(command)
-        if self.closed_loop:
-            self.operator.observe(command.t, command.T_world_ee, self.observation())
+        self.operator.observe(command.t, command.T_world_ee, self.observation())
+
+    def gripper_closed(self, side: Side, command: Command) -> None:
+        """``side``'s gripper closed this tick (:class:`~.world.GripperEdges`): the
+        moment a grasp is decided. Default: nothing to grasp (the trash bin's palms)."""
+        return None
+
+    def gripper_opened(self, side: Side, command: Command) -> None:
+        """``side``'s gripper opened this tick: what it held is let go. Default: nothing."""
+        return None
 
     @abstractmethod
     def rules(self, command: Command) -> None:
-        """Apply the rules to this tick's reached end-effector poses and gripper
-        commands."""
+        """Apply the rules to this tick's reached end-effector poses (after the gripper
+        events)."""
 
     @abstractmethod
     def outcome(self) -> ScenarioOutcome:
         """The measures of the run so far."""
 
 
-__all__ = ["AIM_ERROR", "OPERATOR_REACH", "Scenario", "ScenarioOutcome"]
+__all__ = ["OPERATOR_REACH", "Scenario", "ScenarioOutcome"]

@@ -1,20 +1,22 @@
 """Study 1, the breakfast task: the paper's 15 sub-tasks in one 10-minute trial.
 
-The operator works through the sub-tasks in the paper's order, each from and back to
-the rest pose. With two arms (``unassisted`` and ``assisted``) they use the two-handed
-strategy; in the ``single-arm`` condition the left hand rests and they use the best
-one-handed strategy there is:
+The operator (closed loop) works through the sub-tasks in the paper's order, each from
+and back to the rest pose, watching the robot: every grasp is retried if it sees it
+miss, every lid action if it sees the lid still on. With two arms (``unassisted`` and
+``assisted``) they use the two-handed strategy; in the ``single-arm`` condition the left
+hand hangs down and they attempt every sub-task the one-handed strategy allows:
 
 ============  ============================================  ===============================
 sub-tasks     two arms                                      one arm (right)
 ============  ============================================  ===============================
-egg_1, 2      the right hand takes an egg and brings it     skipped: a prop egg's halves
-              over the bowl; the hands meet on it           must be pulled apart
-              (``self_handover``) and pull the halves
-              apart
-open_peppers  the left hand holds the canister up           the right hand pulls the lid
-pour_peppers  (``left_hand_fixed``), the right pulls its    of the standing canister;
-              lid off; the left pours into the bowl         the pour is skipped
+egg_1, 2      the right hand takes an egg and brings it     not attempted: a prop egg's
+              over the bowl; the hands meet on it, the      halves must be pulled apart
+              left closes on the other half
+              (``self_handover``) and they pull apart
+open_peppers  the left hand holds the canister up           the right grips the lid of the
+pour_peppers  (``left_hand_fixed``), the right grips its    standing canister and pulls;
+              lid and pulls it off; the left pours into     it pours if it sees it open
+              the bowl
 open_salt     the left holds the bottle up, the right       the right flicks the standing
 pour_salt     flicks the flip-top open; the left pours      bottle's top, then takes it
                                                             and pours
@@ -24,68 +26,84 @@ mix_1, 2, 3   each hand holds a cup; they pour A→B, B→A,    the cups stand; 
 move_bowl     the palms on both sides carry the bowl to     the right hand grips the rim
               the left table (``fixed_offset``)             and carries it
 open_juice    the left holds the bottle up, the right       the right twists the standing
-pour_juice    unscrews the cap in three twists; the left    bottle's cap; the pour is
-              pours into the glass                          skipped
+pour_juice    grips and twists the cap three times; the     bottle's cap; it pours if it
+              left pours into the glass                     sees it open
 plate_1, 2, 3 the right takes a plate from the drying       the right carries it across
               rack and passes it to the left                to the left table
               (``self_handover``), which sets it down
 ============  ============================================  ===============================
 
-The operator is open-loop, as in every scenario: they do not see a failure and retry
-(a person might). Which steps a one-armed operator skips is decided before the trial,
-from the physics below.
+Rules and their tolerances (they fire on the robot's end effectors and gripper
+commands, ``Command.grip``):
 
-Rules and their tolerances:
-
-* **Grip**: when the operator closes a hand, the end effector within GRIP_TOL of the
-  object's grip point (palm centre PALM_GAP outside the object's side, towards the
-  hand; an egg in the palm). The object then follows the end effector rigidly.
+* **Grip**: when a gripper closes, the free object whose grip point (palm centre
+  PALM_GAP outside its side, towards the hand; an egg in the palm; a plate's near rim;
+  the bowl's rim for one hand) is nearest the end effector is taken if it is within
+  GRIP_TOL. It then follows the end effector rigidly until the gripper opens, and stands
+  where it is let go if that is on a table (SET_DROP).
 * **Lid contact**: the right end effector within LID_TOL of the lid point (the
-  container's top plus LID_REACH: the hand works the lid from the right) when the
-  action starts; a fingertip's reach.
-* **Lid action**: a pull that raises the hand PULL_RISE, a flick that turns it
-  TURN_ANGLE, each of TWISTS twists that turns it TURN_ANGLE. The held container must
-  move less than SLIP_TOL during the action (it slips in the hand otherwise, as in
-  ``open_bottle``). A pull or a twist also needs the container *held by the other
-  hand*: a standing canister comes up with its pull-off lid, and a standing bottle
-  turns with its cap (table friction is lower than the lid's). A flick does not: the
-  table holds a standing bottle against a downward thumb.
-* **Pour**: the container held, open and not empty, tilted by at least POUR_ANGLE, its
-  mouth above the receiver's rim and within the receiver's radius less POUR_MARGIN of
-  its axis. A failed pour leaves the contents where they were, so a pour from an empty
-  cup transfers nothing.
-* **Egg**: the left hand takes the other half once the end effectors are within
-  MEET_DISTANCE while the operator's hands are together (palm centres that far apart
-  both touch a 6 cm egg). The contents fall where the egg is at the split: within the
-  bowl's radius less POUR_MARGIN, above its rim.
+  container's top plus LID_REACH: the hand works the lid from the right); for a pull or
+  a twist the right gripper closes there (it grips the lid or cap).
+* **Lid action**: a pull that raises the gripping hand PULL_RISE, a flick that turns the
+  touching hand TURN_ANGLE, each of TWISTS twists that turns the gripping hand
+  TURN_ANGLE. The container must move less than SLIP_TOL during the action (it slips in
+  the hand otherwise, as in ``open_bottle``). A pull or a twist also needs the
+  container *held by the other hand*: a standing canister comes up with its pull-off
+  lid, and a standing bottle turns with its cap (table friction is lower than the
+  lid's). A flick does not: the table holds a standing bottle against a downward thumb.
+  A lid or cap that came off is in the right hand until its gripper opens.
+* **Pour**: a held, open, full container tilted by at least POUR_ANGLE empties; into a
+  receiver if its mouth is above the receiver's rim and within the receiver's radius
+  less POUR_MARGIN of its axis, else onto the table (spilled). The sub-task is the
+  container's pour (peppers and salt into the bowl, juice into the glass; the cups in
+  the order A→B, B→A, A→B).
+* **Egg**: the left gripper closing while the right holds the egg with the end
+  effectors within MEET_DISTANCE takes the other half; the halves split once the end
+  effectors are CRACK_PULL further apart than that, and the contents fall where the egg
+  is then: within the bowl's radius less POUR_MARGIN, above its rim, or beside it.
 * **Bowl, two palms**: the trash bin's friction grip (:class:`~.world.PalmGrip`,
   CONTACT_TOL, SQUEEZE_TOL, SLIP_TOL_BOWL); placed when the grip ends with the bowl's
   bottom within PLACE_HEIGHT_TOL of the left table and its centre within PLACE_TOL of
   the target, otherwise it falls.
 * **Bowl, one hand**: gripped by the rim, a full bowl spills if it tilts more than
   SPILL_TILT during the carry; the same placement rule.
-* **Plate**: passed to the left hand when the end effectors come within PASS_DISTANCE
-  while the operator's hands are together (as in ``plates``); set when the holding end
-  effector is within SET_TOL of its setting point as the hand opens.
+* **Plate**: the left gripper closing while the right holds a plate with the end
+  effectors within PASS_DISTANCE takes it (as in ``plates``); it is set when the gripper
+  of the hand holding it alone opens within SET_TOL of its setting point, and falls
+  otherwise.
 
 Success: s of 15 binary sub-tasks; time: when the fifteenth succeeded (t_max when not
-all did). ``metrics`` lists the sub-tasks done and why each failed one failed.
+all did). ``metrics`` lists the sub-tasks done and, for the others, the last reason the
+rules gave (or that the strategy did not attempt it).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
-from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.command import Command
 from qp_bimanual.geometry import axis_angle_to_matrix, rotation_angle
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.input.closed_loop_operator import (
+    Carry,
+    Grip,
+    Hold,
+    Move,
+    Program,
+    Reach,
+    WaitUntil,
+)
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, PalmGrip, pose, tilt_angle, top_centre
+from qp_bimanual.scenarios.world import (
+    Box,
+    PalmGrip,
+    pose,
+    tilt_angle,
+    top_centre,
+)
 
 SUBTASKS: tuple[str, ...] = (
     "egg_1", "egg_2", "open_peppers", "pour_peppers", "open_salt", "pour_salt",
@@ -125,12 +143,12 @@ PALM_GAP = 0.015  # [m] palm centre outside an object's side when gripping it
 # below the rim
 BOWL_RIM_GRIP = np.array([0.0, -(0.5 * BOWL_SIZE[1] + PALM_GAP), 0.5 * BOWL_SIZE[2] - 0.01])
 LID_REACH = np.array([0.0, -0.07, 0.0])  # [m, world] right palm centre from the lid
-CONTACT_DISTANCE = 0.07  # [m] the operator's hand distance when the hands meet on an egg
-PLATE_CONTACT_DISTANCE = 0.08  # [m] ... and on a plate (as plates)
+PULL_APART = 0.07  # [m] how far each hand pulls an egg's half away
 POUR_TURN = 1.5  # [rad] the operator's wrist tilt for a pour
 FLICK_TURN = 1.1  # [rad] the operator's wrist turn for a flick or a twist
 LIFT = 0.10  # [m]
 ARM_DOWN = np.array([-0.15, 0.12, -0.30])  # [m, tracking] the idle hand lowered from rest
+ATTEMPTS = 3  # tries per grasp, lid action or press
 
 GRIP_TOL = 0.025  # [m]
 LID_TOL = 0.025  # [m]
@@ -141,6 +159,7 @@ TWISTS = 3
 POUR_ANGLE = math.radians(70.0)  # [rad] a dry or liquid content runs out past this
 POUR_MARGIN = 0.01  # [m] the stream's spread
 MEET_DISTANCE = 0.10  # [m]
+CRACK_PULL = 0.03  # [m] an egg held by both hands splits once they are this much further apart
 PASS_DISTANCE = 0.12  # [m] as plates
 SET_TOL = 0.04  # [m] as plates' rack
 CONTACT_TOL, SQUEEZE_TOL, SLIP_TOL_BOWL = 0.03, 0.012, 0.015  # [m] as trash_bin
@@ -149,7 +168,10 @@ SPILL_TILT = math.radians(15.0)  # [rad]
 SET_DROP = 0.08  # [m] an object let go at most this high above a table lands on it
 OUT = {Side.LEFT: 1.0, Side.RIGHT: -1.0}  # each hand works from its own side (world y)
 
-Rule = Callable[[np.ndarray, float], None]  # (T_world_ee (2, 4, 4), t [s])
+POURS = {"peppers": ("bowl", "pour_peppers"), "salt": ("bowl", "pour_salt"),
+         "juice": ("glass", "pour_juice")}  # fmt: skip
+MIXES = (("cup_A", "cup_B"), ("cup_B", "cup_A"), ("cup_A", "cup_B"))  # mix_1, 2, 3
+RECEIVERS = ("bowl", "glass", "cup_A", "cup_B")
 
 
 @dataclass
@@ -157,18 +179,32 @@ class _Item:
     """A movable object: who holds it (and where), whether it is open and full."""
 
     box: Box
-    holder: Side | None = None
+    holders: frozenset[Side] = frozenset()
     T_ee_box: np.ndarray = field(default_factory=lambda: np.eye(4))
     is_open: bool = True
     full: bool = False
     max_tilt: float = 0.0  # [rad] while held
-    passed: bool = False  # an egg or a plate taken by the other hand too
-    closest: float = math.inf  # [m] the end effectors' closest approach while passing
-    split_point: np.ndarray = field(default_factory=lambda: np.full(3, np.nan))
+    gone: bool = False  # used up: an egg split, a plate set or fallen
+    grip_side: Side | None = None  # the hand it follows
 
     @property
     def radius(self) -> float:
         return 0.5 * self.box.size[0]
+
+
+@dataclass
+class _LidAction:
+    """A lid action in progress: the container, the right end effector at the contact
+    (T0), the container's centre then (c0) [m], its largest motion since [m], whether
+    the lid is gripped (a pull or a twist; else a thumb on a flip-top) and whether this
+    contact already did its part."""
+
+    name: str
+    T0: np.ndarray
+    c0: np.ndarray
+    gripped: bool
+    slip: float = 0.0
+    done: bool = False
 
 
 class Breakfast(Scenario):
@@ -179,7 +215,7 @@ class Breakfast(Scenario):
     t_max = 600.0  # [s] the paper's ten minutes
 
     # -- world ------------------------------------------------------------------------
-    def script(self) -> None:
+    def setup(self) -> None:
         wood = 0xB08850
         self.objects = [
             Box("front_table", (0.45, 0.48, 0.04), pose(0.55, 0.0, TABLE_TOP - 0.02), wood),
@@ -202,36 +238,17 @@ class Breakfast(Scenario):
         for k in range(PLATES):  # the top plate first
             z = TABLE_TOP + 0.03 + PLATE_PITCH * (PLATES - 1 - k)
             self._add(f"plate_{k + 1}", PLATE_SIZE, RACK, 0xF0F0E8, z=z)
-        self.lid_state = dict.fromkeys(CONTAINERS, "on")  # on | in_hand | aside
+        self.lid_state = dict.fromkeys(CONTAINERS, "on")  # on | open | in_hand | aside
         self.twists = dict.fromkeys(CONTAINERS, 0)
         self.bowl_grip = PalmGrip(self.items["bowl"].box, CONTACT_TOL, SQUEEZE_TOL, SLIP_TOL_BOWL)
         self.done: dict[str, float] = {}  # sub-task → time [s]
-        self.failed: dict[str, str] = {}  # sub-task → why
-        self._events: list[tuple[float, int, Rule]] = []
-        self._monitors: list[tuple[float, float, Rule]] = []
-        # the lid action in progress: right end effector at the contact, container centre
-        # then, and its largest motion since [m]
-        self._contact: tuple[np.ndarray, np.ndarray, float] | None = None
-        self._lid_miss = "no lid contact"
+        self.why: dict[str, str] = {}  # sub-task → the last reason it did not succeed
+        self._contact: _LidAction | None = None
+        self._lid_in_hand = np.eye(4)
         self._bowl_state = "resting"  # resting | carried | released
-        self._place_lids()
-
+        self.plates_set = 0
         self.one_armed = Side.LEFT not in self.arms
-        self.operator.hold(1.0)
-        if self.one_armed:  # the free hand hangs by the side, out of the working hand's way
-            down = self.operator.start_position[Side.LEFT] + ARM_DOWN
-            self.operator.move({Side.LEFT: down}, kind="arm_down")
-        for k in (1, 2):
-            self._egg(k)
-        for name in CONTAINERS:
-            self._open_and_pour(name)
-            if name == "salt":
-                self._mix()
-                self._move_bowl()
-        for k in range(1, PLATES + 1):
-            self._plate(k)
-        self.operator.hold(0.5)
-        self._events.sort(key=lambda e: (e[0], e[1]))
+        self._place_lids()
 
     def _add(self, name: str, size, xy, color: int, z: float | None = None, **state) -> None:
         z = TABLE_TOP + size[2] / 2 if z is None else z
@@ -239,58 +256,134 @@ class Breakfast(Scenario):
         self.items[name] = item
         self.objects.append(item.box)
 
-    # -- script helpers ---------------------------------------------------------------
-    def _at(self, t: float, rule: Rule) -> None:
-        self._events.append((t, len(self._events), rule))
+    def observation(self) -> dict[str, object]:
+        items = self.items.items()
+        return {
+            "holders": {name: item.holders for name, item in items},
+            "full": {name: item.full for name, item in items},
+            "open": {name: item.is_open for name, item in items},
+            "gone": {name: item.gone for name, item in items},
+            "top": {name: top_centre(item.box) for name, item in items},
+            "lid": dict(self.lid_state),
+            "twists": dict(self.twists),
+            "bowl": self._bowl_state,
+            "done": frozenset(self.done),
+        }
 
-    def _during(self, t0: float, t1: float, rule: Rule) -> None:
-        self._monitors.append((t0, t1, rule))
-
-    def _rest(self, *sides: Side) -> None:
-        """The hands (default: the controlled ones) back to the rest pose."""
-        rest = self.operator.start_position
-        self.operator.move({s: rest[s] for s in sides or self.arms}, kind="rest")
+    def reach_points(self) -> list[tuple[str, Side, np.ndarray]]:
+        points = [("egg", Side.RIGHT, self.items[f"egg_{k}"].box.centre) for k in (1, 2)]
+        points += [("take", Side.LEFT, self._grip_point(self.items[n], Side.LEFT))
+                   for n in CONTAINERS]  # fmt: skip
+        points += [("plate", Side.RIGHT, self._grip_point(self.items["plate_1"], Side.RIGHT))]
+        points += [("set_plate", Side.LEFT, np.array(SETTING))]
+        return points + [("lid", Side.RIGHT, np.array(WORK_POINT) + LID_REACH)]
 
     @staticmethod
     def _grip_point(item: _Item, side: Side) -> np.ndarray:
         """Where ``side``'s palm grips ``item``: beside it, towards the hand (an egg:
-        in the palm)."""
+        in the palm; a plate: its near rim)."""
         if item.box.name.startswith("egg"):
             return item.box.centre.copy()
         if item.box.name.startswith("plate"):  # the near rim
             return item.box.centre - [0.5 * item.box.size[0], 0.0, 0.0]
         return item.box.centre + [0.0, OUT[side] * (item.radius + PALM_GAP), 0.0]
 
-    def _take(self, side: Side, name: str, subtask: str, seek: bool = True) -> np.ndarray:
-        """Reach (fast, ``<side>_hand_seeking``) above the item, go down and grip it.
-        Returns the grip point."""
-        item = self.items[name]
-        grip = self._grip_point(item, side)
-        label = f"{side.label}_hand_seeking" if seek else NULL_LABEL
-        self.hands_to({side: grip + [0.0, 0.0, 0.06]}, label=label, kind="seek",
-                      speed="reach" if seek else "transition", pause=0.1)  # fmt: skip
-        self.hands_to({side: grip}, kind="reach_object", pause=0.25)
-        self._at(self.operator.duration - 0.1, lambda T, t: self._grip(side, name, subtask, T))
-        return grip
+    # -- the operator's program -------------------------------------------------------
+    def program(self) -> Program:
+        yield Hold(1.0)
+        if self.one_armed:  # the free hand hangs by the side, out of the working hand's way
+            down = self.operator.start_position[Side.LEFT] + ARM_DOWN
+            yield Move({Side.LEFT: down}, kind="arm_down")
+        for k in (1, 2):
+            yield from self._egg(k)
+        for name in CONTAINERS:
+            yield from self._open_and_pour(name)
+            if name == "salt":
+                yield from self._mix()
+                yield from self._move_bowl()
+        for k in range(1, PLATES + 1):
+            yield from self._plate(k)
+        yield Hold(0.5)
 
-    def _put_down(self, side: Side, name: str, at: np.ndarray, rule: Rule | None = None) -> None:
-        """Lower the item to ``at`` (the end effector's target) and open the hand."""
-        self.hands_to({side: at + [0.0, 0.0, 0.03]}, kind="carry_object")
-        self.hands_to({side: at}, kind="put_down", pause=0.25)
+    def _seen(self) -> dict:
+        return self.operator.seen_state()
 
-        def release(T_ee: np.ndarray, t: float) -> None:
-            item = self.items[name]
-            if item.holder == side:
-                item.holder = None
-                _settle(item)
-                if rule is not None:
-                    rule(T_ee, t)
+    def _rest(self, *sides: Side) -> Program:
+        """The hands (default: the controlled ones) back to the rest pose."""
+        rest = self.operator.rest
+        yield Move({s: rest[s] for s in sides or self.arms}, kind="rest")
 
-        self._at(self.operator.duration - 0.1, release)
-        self.hands_to({side: at + [0.0, 0.0, 0.06]}, kind="let_go", pause=0.05)
+    def _take(self, side: Side, name: str, seek: bool = True, grip: np.ndarray | None = None):
+        """Reach (fast, ``<side>_hand_seeking``) above the item, go down, close the
+        gripper; retried from above while it sees the grasp miss. Returns whether it
+        sees the item held."""
+        grip = self._grip_point(self.items[name], side) if grip is None else grip
+        above = grip + [0.0, 0.0, 0.06]
+        for attempt in range(ATTEMPTS):
+            if self._seen()["gone"][name] or self._seen()["holders"][name]:
+                break
+            if attempt == 0:
+                label, speed = (f"{side.label}_hand_seeking", "reach") if seek else (
+                    "null", "transition")  # fmt: skip
+                yield Reach({side: above}, label=label, kind="seek", speed=speed,
+                            tol=0.5 * GRIP_TOL)  # fmt: skip
+            yield Reach({side: grip}, kind="reach_object", tol=0.5 * GRIP_TOL)
+            yield Grip((side,), closed=True)
+            held = yield WaitUntil(lambda seen: side in seen["holders"][name])
+            if held:
+                return True
+            yield Grip((side,), closed=False)
+            yield Reach({side: above}, kind="back_off", tol=0.5 * GRIP_TOL)
+        return False
+
+    def _put_down(self, side: Side, at: np.ndarray, label: str = "null") -> Program:
+        """Lower what the hand holds to ``at`` (the end effector's target), open the
+        gripper and rise."""
+        yield Reach({side: at + [0.0, 0.0, 0.03]}, label=label, kind="carry_object", tol=0.02)
+        yield Reach({side: at}, label=label, kind="put_down", tol=0.5 * SET_TOL)
+        yield Grip((side,), closed=False, label=label)
+        yield Reach({side: at + [0.0, 0.0, 0.06]}, kind="let_go", tol=0.03)
+
+    def _meet(self, point: np.ndarray) -> Program:
+        """The hands come together fast about ``point``, by feel, to the person's own
+        contact distance (``self_handover``)."""
+        op = self.operator
+        centre = 0.5 * sum(op.belief.hand_for(point, side) for side in SIDES)
+        half = np.array([0.0, 0.5 * op.person.contact_distance_m, 0.0])
+        targets = {Side.RIGHT: centre - half, Side.LEFT: centre + half}
+        yield Move(targets, label="self_handover", kind="hands_meet", speed="reach")
+
+    def _left_takes(self, name: str) -> Program:
+        """The left gripper closes on what the right holds; retried once if it sees it
+        did not take. Returns whether it sees it taken."""
+        for _ in range(2):
+            yield Grip((Side.LEFT,), closed=True, label="self_handover")
+            taken = yield WaitUntil(
+                lambda seen: Side.LEFT in seen["holders"][name], label="self_handover"
+            )
+            if taken:
+                return True
+            yield Grip((Side.LEFT,), closed=False, label="self_handover")
+        return False
+
+    def _pour(self, side: Side, name: str, receiver: str, label: str = "null") -> Program:
+        """Bring the held item over the receiver (as seen), tilt its mouth over it, hold
+        it there, come back upright."""
+        seen_hands = self.operator.seen_hands()
+        back = seen_hands[side].copy()
+        rim = np.asarray(self._seen()["top"][receiver])
+        height = 0.05 if receiver == "bowl" else 0.03
+        target, turn = self._pour_pose(side, name, rim + [0.0, 0.0, height])
+        # over there upright first, then tilt in place: the contents run out only past
+        # POUR_ANGLE, with the mouth already over the receiver
+        yield Reach({side: target}, label=label, kind="to_pour", tol=0.015)
+        yield Reach({side: target}, label=label, kind="pour", turn=turn, tol=0.015)
+        yield Hold(0.6, label=label, kind="pouring")
+        untilt = {s: -v for s, v in turn.items()}
+        yield Reach({side: back}, label=label, kind="upright", turn=untilt, tol=0.03)
 
     def _pour_pose(self, side: Side, name: str, mouth: np.ndarray) -> tuple[np.ndarray, dict]:
-        """The end-effector target and wrist turn that put the held item's mouth at
+        """The end-effector target and world wrist turn that put the held item's mouth at
         ``mouth`` [m], tilted by POUR_TURN about world x, mouth away from the hand."""
         item = self.items[name]
         top_from_ee = np.array([0.0, 0.0, 0.5 * item.box.size[2]]) - (
@@ -298,402 +391,449 @@ class Breakfast(Scenario):
         )
         sign = 1.0 if top_from_ee[1] < 0.0 else -1.0  # the mouth tips away from the hand
         R = axis_angle_to_matrix(np.array([1.0, 0.0, 0.0]), sign * POUR_TURN)
-        turn = self.R.T @ np.array([sign * POUR_TURN, 0.0, 0.0])  # world → tracking
-        return mouth - R @ top_from_ee, {side: turn}
-
-    def _pour(self, side: Side, name: str, receiver: str, subtask: str, label=NULL_LABEL):
-        """From the hand's current target: tilt the held item's mouth over the
-        receiver, hold it there, and come back upright."""
-        recv = self.items[receiver]
-        rim = top_centre(recv.box)
-        if receiver.startswith("cup") and not self.one_armed:  # held up by the other hand
-            hand = _cup_hand(receiver)
-            rim = np.array(CUP_POUR_POSE[hand]) + rim - self._grip_point(recv, hand)
-        back = self.operator.position[side]
-        height = 0.05 if receiver == "bowl" else 0.03
-        target, turn = self._pour_pose(side, name, rim + [0.0, 0.0, height])
-        self.hands_to({side: target}, label=label, kind="pour", turn=turn, pause=0.6)
-        self._at(self.operator.duration - 0.2,
-                 lambda T, t: self._pour_rule(side, name, receiver, subtask, t))  # fmt: skip
-        untilt = {s: -v for s, v in turn.items()}
-        self.operator.move({side: back}, label=label, kind="upright", turn=untilt)
+        return mouth - R @ top_from_ee, {side: np.array([sign * POUR_TURN, 0.0, 0.0])}
 
     # -- the sub-tasks ----------------------------------------------------------------
-    def _egg(self, k: int) -> None:
-        subtask = f"egg_{k}"
+    def _egg(self, k: int) -> Program:
+        name = f"egg_{k}"
         if self.one_armed:
-            self.failed[subtask] = "skipped: one hand cannot pull a prop egg's halves apart"
+            self.why[name] = "not attempted: one hand cannot pull a prop egg's halves apart"
             return
-        op = self.operator
-        self._take(Side.RIGHT, subtask, subtask)
+        if not (yield from self._take(Side.RIGHT, name)):
+            yield from self._rest()
+            return
         crack = np.array(CRACK_POINT)
-        self.hands_to({Side.RIGHT: crack + [0.0, -0.10, 0.0]}, kind="over_bowl")
-        seg = self.hands_meet(crack, CONTACT_DISTANCE, label="self_handover",
-                              kind="hands_meet", speed="reach", pause=0.3)  # fmt: skip
-        self._during(seg.start, op.duration, lambda T, t: self._meet_egg(subtask, T))
-        hands, apart = op.position, np.array([0.0, CONTACT_DISTANCE, 0.0])
-        # pulling the halves apart ends the self-handover (docs/classifier/labelling.md)
-        op.move({Side.RIGHT: hands[Side.RIGHT] - apart, Side.LEFT: hands[Side.LEFT] + apart},
-                label="self_handover", kind="crack_open")  # fmt: skip
-        self._at(op.duration - 0.1, lambda T, t: self._crack(subtask, t))
-        self._rest()
+        yield Reach({Side.RIGHT: crack + [0.0, -0.10, 0.0]}, kind="over_bowl", tol=0.03)
+        yield from self._meet(crack)
+        if (yield from self._left_takes(name)):
+            # pulling the halves apart ends the self-handover (docs/classifier/labelling.md);
+            # the person pulls further until they see the egg open
+            apart = np.array([0.0, PULL_APART, 0.0])
+            for _ in range(ATTEMPTS):
+                hands = self.operator.planned_position()
+                yield Move({Side.RIGHT: hands[Side.RIGHT] - apart,
+                            Side.LEFT: hands[Side.LEFT] + apart},
+                           label="self_handover", kind="crack_open")  # fmt: skip
+                if (yield WaitUntil(lambda seen: seen["gone"][name], timeout=0.5)):
+                    break
+        yield Grip(SIDES, closed=False)
+        yield from self._rest()
 
-    def _open_and_pour(self, name: str) -> None:
-        _, size, action, _ = CONTAINERS[name]
-        opening, pouring = f"open_{name}", f"pour_{name}"
-        item = self.items[name]
-        op = self.operator
+    def _open_and_pour(self, name: str) -> Program:
+        action = CONTAINERS[name][2]
+        receiver, pouring = POURS[name]
         if self.one_armed:
-            self._lid_action(name, action, opening, label=NULL_LABEL)
-            if action != "flick":  # the lid did not come off a standing container
-                self.failed[pouring] = "skipped: the container could not be opened one-handed"
-                self._rest()
-                return
-            grip = self._take(Side.RIGHT, name, pouring)
-            self.hands_to({Side.RIGHT: grip + [0.0, 0.0, LIFT]}, kind="lift")
-            self._pour(Side.RIGHT, name, "bowl", pouring)
-            self._put_down(Side.RIGHT, name, grip)
-            self._rest()
+            yield from self._lid_action(name, action, label="null")
+            if self._seen()["open"][name] and (yield from self._take(Side.RIGHT, name)):
+                grip = self._grip_point(self.items[name], Side.RIGHT)
+                yield Reach({Side.RIGHT: grip + [0.0, 0.0, LIFT]}, kind="lift", tol=0.03)
+                yield from self._pour(Side.RIGHT, name, receiver)
+                yield from self._put_down(Side.RIGHT, grip)
+            elif not self._seen()["open"][name]:
+                self.why.setdefault(pouring, f"not attempted: the {name} was not opened")
+            yield from self._rest()
             return
-        grip = self._take(Side.LEFT, name, opening)
-        self.hands_to({Side.LEFT: grip + [0.0, 0.0, 0.05]}, kind="lift")
-        self.hands_to({Side.LEFT: np.array(WORK_POINT)}, kind="bring_up")
-        # the container's top where the left hand holds it up
-        top = np.array(WORK_POINT) - (grip - item.box.centre) + [0.0, 0.0, size[2] / 2]
-        self._lid_action(name, action, opening, label="left_hand_fixed", top=top)
-        self._rest(Side.RIGHT)
-        receiver = "glass" if name == "juice" else "bowl"
-        self._pour(Side.LEFT, name, receiver, pouring)
-        self._put_down(Side.LEFT, name, grip)
-        op.move({Side.LEFT: op.start_position[Side.LEFT]}, kind="rest")
+        grip = self._grip_point(self.items[name], Side.LEFT)
+        if not (yield from self._take(Side.LEFT, name)):
+            yield from self._rest()
+            return
+        yield Reach({Side.LEFT: grip + [0.0, 0.0, 0.05]}, kind="lift", tol=0.03)
+        yield Reach({Side.LEFT: np.array(WORK_POINT)}, kind="bring_up", tol=0.02)
+        yield from self._lid_action(name, action, label="left_hand_fixed")
+        yield from self._rest(Side.RIGHT)
+        if self._seen()["open"][name]:
+            yield from self._pour(Side.LEFT, name, receiver)
+        yield from self._put_down(Side.LEFT, grip)
+        yield from self._rest(Side.LEFT)
 
-    def _lid_action(self, name: str, action: str, subtask: str, label: str, top=None) -> None:
-        """The right hand works the lid: a pull, a flick, or TWISTS twists."""
-        op = self.operator
-        if top is None:  # standing on the table
-            top = top_centre(self.items[name].box)
-        lid = top + LID_REACH
+    def _lid_action(self, name: str, action: str, label: str) -> Program:
+        """The right hand works the lid until it sees it open (ATTEMPTS tries, TWISTS
+        more for a cap): a flick with the thumb, or a pull or twists with the gripper;
+        a lid that came off is put aside."""
+        lid = np.asarray(self._seen()["top"][name]) + LID_REACH
         above = lid + [0.0, -0.03, 0.04]
         # the approach and putting the lid aside are transitions, null; ``label`` covers
         # the lid work itself (docs/classifier/labelling.md)
-        self.hands_to({Side.RIGHT: above}, kind="lid_approach")
+        yield Reach({Side.RIGHT: above}, kind="lid_approach", tol=0.02)
         turn = np.array([0.0, 0.0, -FLICK_TURN]) if action == "twist" else [0.0, FLICK_TURN, 0.0]
-        actions = TWISTS if action == "twist" else 1
-        for n in range(actions):
-            self.hands_to({Side.RIGHT: lid}, label=label, kind="lid_contact", pause=0.15)
-            t0 = op.duration - 0.05
-            self._at(t0, lambda T, t: self._touch_lid(name, T))
+        turn = np.asarray(turn)
+        tries = ATTEMPTS + (TWISTS if action == "twist" else 0)
+        for _ in range(tries):
+            if self._seen()["lid"][name] != "on":
+                break
+            lid = np.asarray(self._seen()["top"][name]) + LID_REACH
+            yield Reach({Side.RIGHT: lid}, label=label, kind="lid_contact", tol=0.5 * LID_TOL)
+            if action == "flick":
+                yield Reach({Side.RIGHT: lid}, label=label, kind="flick",
+                            turn={Side.RIGHT: turn}, tol=LID_TOL)  # fmt: skip
+                yield Reach({Side.RIGHT: above}, label=label, kind="lid_off",
+                            turn={Side.RIGHT: -turn}, tol=0.02)  # fmt: skip
+                yield WaitUntil(lambda seen: seen["lid"][name] != "on", label=label)
+                continue
+            yield Grip((Side.RIGHT,), closed=True, label=label)
             if action == "pull":
-                self.hands_to({Side.RIGHT: lid + [0.0, 0.0, 0.08]}, label=label, kind="pull_lid")
+                yield Reach({Side.RIGHT: lid + [0.0, 0.0, 0.08]}, label=label,
+                            kind="pull_lid", tol=0.03)  # fmt: skip
             else:
-                self.hands_to({Side.RIGHT: lid}, label=label, kind=action,
-                              turn={Side.RIGHT: np.asarray(turn)})  # fmt: skip
-            t1 = op.duration - 0.1
-            self._during(t0, t1, lambda T, t: self._track_slip(name))
-            last = n == actions - 1
-            self._at(t1, lambda T, t, last=last: self._lid_done(name, action, subtask, T, t, last))
-            if action != "pull":
-                self.hands_to({Side.RIGHT: above}, label=label, kind="lid_off",
-                              turn={Side.RIGHT: -np.asarray(turn)})  # fmt: skip
-        if action != "flick":  # put the lid (or cap) aside; it follows the hand if it came off
-            aside = np.array(ASIDE)
-            self.hands_to({Side.RIGHT: aside}, kind="lid_aside", pause=0.25)
-            self._at(op.duration - 0.1, lambda T, t: self._lid_aside(name))
+                yield Reach({Side.RIGHT: lid}, label=label, kind="twist",
+                            turn={Side.RIGHT: turn}, tol=LID_TOL)  # fmt: skip
+            off = yield WaitUntil(lambda seen: seen["lid"][name] == "in_hand", label=label,
+                                  timeout=0.5)  # fmt: skip
+            if off:
+                break
+            yield Grip((Side.RIGHT,), closed=False, label=label)
+            back = {Side.RIGHT: -turn} if action == "twist" else None
+            yield Reach({Side.RIGHT: above}, label=label, kind="lid_off", turn=back, tol=0.02)
+        if self._seen()["lid"][name] == "in_hand":  # put the lid (or cap) aside
+            yield Reach({Side.RIGHT: np.array(ASIDE)}, kind="lid_aside", tol=0.03)
+            yield Grip((Side.RIGHT,), closed=False)
 
-    def _mix(self) -> None:
-        subtasks = ("mix_1", "mix_2", "mix_3")
+    def _mix(self) -> Program:
         if self.one_armed:  # the cups stand; the right hand pours one into the other
-            for subtask, (src, dst) in zip(subtasks, (("A", "B"), ("B", "A"), ("A", "B"))):
-                grip = self._take(Side.RIGHT, f"cup_{src}", subtask)
-                self.hands_to({Side.RIGHT: grip + [0.0, 0.0, LIFT]}, kind="lift")
-                self._pour(Side.RIGHT, f"cup_{src}", f"cup_{dst}", subtask)
-                self._put_down(Side.RIGHT, f"cup_{src}", grip)
-            self._rest()
+            for src, dst in MIXES:
+                if not (yield from self._take(Side.RIGHT, src)):
+                    continue
+                grip = self._grip_point(self.items[src], Side.RIGHT)
+                yield Reach({Side.RIGHT: grip + [0.0, 0.0, LIFT]}, kind="lift", tol=0.03)
+                yield from self._pour(Side.RIGHT, src, dst)
+                yield from self._put_down(Side.RIGHT, grip)
+            yield from self._rest()
             return
-        grips = {}
+        grips, held = {}, {}
         for side in SIDES:
-            grips[side] = self._take(side, f"cup_{_cup_name(side)}", subtasks[0], seek=False)
-            self.hands_to({side: np.array(CUP_POUR_POSE[side])}, kind="lift_cup")
-        for subtask, pourer in zip(subtasks, (Side.LEFT, Side.RIGHT, Side.LEFT)):
-            receiver = pourer.other
-            self._pour(pourer, f"cup_{_cup_name(pourer)}", f"cup_{_cup_name(receiver)}",
-                       subtask, label=f"{receiver.label}_hand_fixed")  # fmt: skip
+            cup = _cup_name(side)
+            grips[side] = self._grip_point(self.items[cup], side)
+            held[side] = yield from self._take(side, cup, seek=False)
+            if held[side]:
+                yield Reach({side: np.array(CUP_POUR_POSE[side])}, kind="lift_cup", tol=0.02)
+        if all(held.values()):
+            for pourer in (Side.LEFT, Side.RIGHT, Side.LEFT):  # mix_1, 2, 3
+                receiver = pourer.other
+                yield from self._pour(pourer, _cup_name(pourer), _cup_name(receiver),
+                                      label=f"{receiver.label}_hand_fixed")  # fmt: skip
         for side in SIDES:
-            self._put_down(side, f"cup_{_cup_name(side)}", grips[side])
-        self._rest()
+            if held[side]:
+                yield from self._put_down(side, grips[side])
+        yield from self._rest()
 
-    def _move_bowl(self) -> None:
-        op = self.operator
+    def _move_bowl(self) -> Program:
         bowl = self.items["bowl"].box
         centre = bowl.centre.copy()
         target = np.array([*BOWL_TARGET, centre[2]])
         lift = np.array([0.0, 0.0, LIFT])
         if self.one_armed:
             rim = centre + BOWL_RIM_GRIP
-            self.hands_to({Side.RIGHT: rim + [0.0, 0.0, 0.06]}, label="right_hand_seeking",
-                          kind="seek", speed="reach", pause=0.1)  # fmt: skip
-            self.hands_to({Side.RIGHT: rim}, kind="reach_object", pause=0.25)
-            self._at(op.duration - 0.1, lambda T, t: self._grip_rim(T))
-            for step in (rim + lift, rim + lift + (target - centre), rim + (target - centre)):
-                self.hands_to({Side.RIGHT: step}, kind="carry_bowl", speed="carry")
-            self._at(op.duration - 0.1, lambda T, t: self._release_rim(t))
-            self.hands_to({Side.RIGHT: rim + (target - centre) + [0.0, -0.05, 0.05]},
-                          kind="let_go")  # fmt: skip
-            self._rest()
+            if (yield from self._take(Side.RIGHT, "bowl", grip=rim)):
+                for step in (rim + lift, rim + lift + (target - centre), rim + (target - centre)):
+                    yield Reach({Side.RIGHT: step}, kind="carry_bowl", speed="carry", tol=0.02)
+                yield Grip((Side.RIGHT,), closed=False)
+                yield Reach({Side.RIGHT: rim + (target - centre) + [0.0, -0.05, 0.05]},
+                            kind="let_go", tol=0.03)  # fmt: skip
+            yield from self._rest()
             return
         w = 0.5 * BOWL_SIZE[1]
         y_hat = np.array([0.0, 1.0, 0.0])
-        start = op.duration
-        self.hands_to({s: centre + OUT[s] * (w + 0.06) * y_hat for s in SIDES}, kind="approach")
-        self.hands_to({s: centre + OUT[s] * w * y_hat for s in SIDES}, kind="grasp")
-        op.carry([(lift, np.zeros(3)), (target - centre, np.zeros(3)), (-lift, np.zeros(3))])
-        hands = op.position
-        op.move({s: hands[s] + OUT[s] * 0.05 * y_hat for s in SIDES}, kind="release")
-        self._during(start, op.duration + 0.5, lambda T, t: self._carry_bowl(T, t))
-        self._at(op.duration + 0.5, lambda T, t: self._bowl_not_gripped())
-        self._rest()
+        yield Reach({s: centre + OUT[s] * (w + 0.06) * y_hat for s in SIDES}, kind="approach",
+                    tol=0.02)  # fmt: skip
+        for attempt in range(ATTEMPTS):  # press the palms on, harder each time
+            press = (w - 0.01 * (attempt + 1)) * y_hat
+            yield Reach({s: centre + OUT[s] * press for s in SIDES}, kind="grasp",
+                        tol=0.5 * CONTACT_TOL)  # fmt: skip
+            if (yield WaitUntil(lambda seen: seen["bowl"] == "carried", timeout=0.5)):
+                yield Carry(centre + lift)
+                yield Carry(target + lift, tol=0.5 * PLACE_TOL)
+                yield Carry(target, tol=0.5 * PLACE_HEIGHT_TOL)
+                break
+        apart = 0.05 * self.operator.belief.hand_delta(y_hat)
+        hands = self.operator.planned_position()
+        yield Move({s: hands[s] + OUT[s] * apart for s in SIDES}, kind="release")
+        yield from self._rest()
 
-    def _plate(self, k: int) -> None:
-        subtask, name = f"plate_{k}", f"plate_{k}"
-        op = self.operator
+    def _plate(self, k: int) -> Program:
+        name = f"plate_{k}"
         setting = np.array(SETTING) + [0.0, 0.0, PLATE_PITCH * (k - 1)]
-        self._take(Side.RIGHT, name, subtask)
-        if self.one_armed:
-            self.hands_to({Side.RIGHT: np.array(HANDOVER_POINT) + [0.0, -0.12, 0.0]},
-                          kind="bring_back")  # fmt: skip
-            self._put_down(
-                Side.RIGHT,
-                name,
-                setting,
-                lambda T, t: self._set_plate(Side.RIGHT, subtask, T, t, setting),
-            )
-            self._rest()
+        if not (yield from self._take(Side.RIGHT, name)):
+            yield from self._rest()
             return
         meet = np.array(HANDOVER_POINT)
-        self.hands_to({Side.RIGHT: meet + [0.0, -0.12, 0.0]}, kind="bring_back")
-        seg = self.hands_meet(meet, PLATE_CONTACT_DISTANCE, label="self_handover",
-                              kind="handover", speed="reach", pause=0.4)  # fmt: skip
-        self._during(seg.start, op.duration, lambda T, t: self._pass_plate(name, T))
-        self._at(op.duration, lambda T, t: self._after_pass(name, subtask))
-        self.hands_to({Side.RIGHT: meet + [0.0, -0.15, -0.02]}, label="self_handover",
-                      kind="let_go")  # fmt: skip
-        self._put_down(
-            Side.LEFT,
-            name,
-            setting,
-            lambda T, t: self._set_plate(Side.LEFT, subtask, T, t, setting),
-        )
-        self._rest()
+        yield Reach({Side.RIGHT: meet + [0.0, -0.12, 0.0]}, kind="bring_back", tol=0.03)
+        if self.one_armed:
+            yield from self._put_down(Side.RIGHT, setting)
+            yield from self._rest()
+            return
+        yield from self._meet(meet)
+        taken = yield from self._left_takes(name)
+        yield Grip((Side.RIGHT,), closed=False, label="self_handover")
+        if taken:
+            apart = {Side.LEFT: setting + [0.0, 0.0, 0.03], Side.RIGHT: meet + [0.0, -0.15, -0.02]}
+            yield Reach(apart, label="self_handover", kind="let_go", tol=0.03)
+            yield from self._put_down(Side.LEFT, setting)
+        yield from self._rest()
 
     # -- rules --------------------------------------------------------------------------
     def _succeed(self, subtask: str, t: float) -> None:
-        if subtask not in self.done and subtask not in self.failed:
+        if subtask not in self.done:
             self.done[subtask] = t
+            self.why.pop(subtask, None)
 
     def _fail(self, subtask: str, why: str) -> None:
-        if subtask not in self.done and subtask not in self.failed:
-            self.failed[subtask] = why
+        if subtask not in self.done:
+            self.why[subtask] = why
 
-    def _grip(self, side: Side, name: str, subtask: str, T_ee: np.ndarray) -> None:
-        item = self.items[name]
-        miss = float(np.linalg.norm(T_ee[side, :3, 3] - self._grip_point(item, side)))
-        if item.holder is None and miss <= GRIP_TOL:
-            item.holder, item.max_tilt = side, 0.0
-            item.T_ee_box = np.linalg.inv(T_ee[side]) @ item.box.T_world_box
-        elif item.holder is None:
-            self._fail(subtask, f"{side.label} grip missed {name} by {1e3 * miss:.0f} mm")
+    def rules(self, command: Command) -> None:
+        T_ee, t = command.T_world_ee, command.t
+        self._carry_bowl(T_ee, t)
+        self._egg_split(T_ee, t)
+        self._lid_work(T_ee, t)
+        for item in self.items.values():
+            if item.grip_side is not None:
+                item.box.T_world_box = T_ee[item.grip_side] @ item.T_ee_box
+                item.max_tilt = max(item.max_tilt, tilt_angle(item.box.T_world_box))
+        self._pours(t)
+        for name, state in self.lid_state.items():
+            if state == "in_hand":
+                self.lids[name].T_world_box = T_ee[Side.RIGHT] @ self._lid_in_hand
+        self._place_lids()
 
-    def _meet_egg(self, subtask: str, T_ee: np.ndarray) -> None:
-        egg = self.items[subtask]
-        gap = float(np.linalg.norm(T_ee[Side.LEFT, :3, 3] - T_ee[Side.RIGHT, :3, 3]))
-        egg.closest = min(egg.closest, gap)
-        if egg.holder == Side.RIGHT and gap <= MEET_DISTANCE:
-            egg.passed = True  # both halves held: ready to crack
-        egg.split_point = 0.5 * (T_ee[Side.LEFT, :3, 3] + T_ee[Side.RIGHT, :3, 3])
+    def _hold(self, item: _Item, side: Side, T_ee: np.ndarray) -> None:
+        item.holders, item.grip_side = item.holders | {side}, side
+        item.max_tilt = 0.0 if len(item.holders) == 1 else item.max_tilt
+        item.T_ee_box = np.linalg.inv(T_ee[side]) @ item.box.T_world_box
 
-    def _crack(self, subtask: str, t: float) -> None:
-        egg, bowl = self.items[subtask], self.items["bowl"].box
-        if egg.holder != Side.RIGHT:
-            self._fail(subtask, "egg not in hand")
+    def gripper_closed(self, side: Side, command: Command) -> None:
+        T_ee = command.T_world_ee
+        p = T_ee[side, :3, 3]
+        if side == Side.LEFT:  # taking what the right hand holds (an egg, a plate)
+            for name, item in self.items.items():
+                if item.holders == {Side.RIGHT} and name.startswith(("egg", "plate")):
+                    gap = float(np.linalg.norm(p - T_ee[Side.RIGHT, :3, 3]))
+                    limit = MEET_DISTANCE if name.startswith("egg") else PASS_DISTANCE
+                    if gap <= limit:
+                        self._hold(item, Side.LEFT, T_ee)
+                    else:
+                        self._fail(name, f"the hands were {1e3 * gap:.0f} mm apart")
+                    return
+        if side == Side.RIGHT:  # gripping a lid or cap
+            for name, (_, _, action, _) in CONTAINERS.items():
+                lid = top_centre(self.items[name].box) + LID_REACH
+                gripped = self.lid_state[name] == "on" and np.linalg.norm(p - lid) <= LID_TOL
+                if action != "flick" and gripped:
+                    self._contact = _LidAction(
+                        name, T_ee[Side.RIGHT].copy(), self.items[name].box.centre.copy(), True
+                    )
+                    return
+        free = [(n, i) for n, i in self.items.items() if not i.holders and not i.gone]
+        if not free:
             return
-        egg.holder = None
-        if not egg.passed:  # the left hand never took the other half
-            self._fail(subtask, f"hands did not meet (closest {1e3 * egg.closest:.0f} mm)")
-            egg.box.T_world_box[2, 3] = EGG_SIZE[2] / 2  # dropped on the floor
-            return
-        off = float(np.linalg.norm(egg.split_point[:2] - bowl.centre[:2]))
-        if off <= 0.5 * BOWL_SIZE[0] - POUR_MARGIN and egg.split_point[2] > top_centre(bowl)[2]:
-            self._succeed(subtask, t)
-            egg.box.T_world_box = pose(*bowl.centre[:2], TABLE_TOP + 0.03)  # in the bowl
+
+        def miss(entry) -> float:
+            name, item = entry
+            point = self._grip_point(item, side)
+            if name == "bowl":
+                point = item.box.centre + BOWL_RIM_GRIP
+            return float(np.linalg.norm(p - point))
+
+        name, item = min(free, key=miss)
+        if miss((name, item)) <= GRIP_TOL and name != "glass":
+            self._hold(item, side, T_ee)
         else:
-            self._fail(subtask, f"egg opened {1e3 * off:.0f} mm from the bowl's centre")
-            egg.box.T_world_box[2, 3] = TABLE_TOP + EGG_SIZE[2] / 2
+            self._fail(_subtask_of(name), f"{side.label} grip missed {name} by "
+                       f"{1e3 * miss((name, item)):.0f} mm")  # fmt: skip
 
-    def _touch_lid(self, name: str, T_ee: np.ndarray) -> None:
-        lid = top_centre(self.items[name].box) + LID_REACH
-        miss = float(np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - lid))
-        self._contact = None
-        if self.lid_state[name] == "on" and miss <= LID_TOL:
-            self._contact = (T_ee[Side.RIGHT].copy(), self.items[name].box.centre.copy(), 0.0)
-        elif self.lid_state[name] == "on":
-            self._lid_miss = f"missed the lid by {1e3 * miss:.0f} mm"
+    def gripper_opened(self, side: Side, command: Command) -> None:
+        T_ee, t = command.T_world_ee, command.t
+        if side == Side.RIGHT and self._contact is not None and self._contact.gripped:
+            self._contact = None  # a lid grip let go
+        for name, state in self.lid_state.items():
+            if side == Side.RIGHT and state == "in_hand":
+                self.lid_state[name] = "aside"
+                self.lids[name].T_world_box = pose(*T_ee[Side.RIGHT, :2, 3], TABLE_TOP + 0.01)
+        for name, item in self.items.items():
+            if side not in item.holders:
+                continue
+            item.holders = item.holders - {side}
+            if item.holders:  # the other hand holds it now
+                (other,) = item.holders
+                item.grip_side = other
+                item.T_ee_box = np.linalg.inv(T_ee[other]) @ item.box.T_world_box
+                continue
+            item.grip_side = None
+            self._released(name, item, side, T_ee, t)
 
-    def _track_slip(self, name: str) -> None:
-        if self._contact is not None:
-            T0, c0, slip = self._contact
-            moved = float(np.linalg.norm(self.items[name].box.centre - c0))
-            self._contact = (T0, c0, max(slip, moved))
-
-    def _lid_done(self, name: str, action: str, subtask: str, T_ee, t: float, last: bool):
-        contact, self._contact = self._contact, None
-        item = self.items[name]
-        why = None
-        if contact is None:
-            why = self._lid_miss
-        elif contact[2] > SLIP_TOL:
-            why = f"the held {name} moved {1e3 * contact[2]:.0f} mm"
-        elif action != "flick" and item.holder not in (Side.LEFT,):
-            why = ("the standing canister came up with its lid" if action == "pull"
-                   else "the standing bottle turned with its cap")  # fmt: skip
-        elif action == "pull" and T_ee[Side.RIGHT, 2, 3] - contact[0][2, 3] < PULL_RISE:
-            why = f"pulled only {1e3 * (T_ee[Side.RIGHT, 2, 3] - contact[0][2, 3]):.0f} mm"
-        elif action != "pull":
-            turned = rotation_angle(contact[0][:3, :3].T @ T_ee[Side.RIGHT, :3, :3])
-            if turned < TURN_ANGLE:
-                why = f"turned only {math.degrees(turned):.0f} deg"
-        if why is None:
-            self.twists[name] += 1
-        if why is not None:
-            self._lid_miss = why
-        if not last:
+    def _released(self, name: str, item: _Item, side: Side, T_ee: np.ndarray, t: float) -> None:
+        if name.startswith("egg"):
+            item.gone = True
+            item.box.T_world_box[2, 3] = EGG_SIZE[2] / 2  # dropped on the floor
+            self._fail(name, "the egg was let go before the hands split it")
             return
-        needed = TWISTS if action == "twist" else 1
-        if self.twists[name] >= needed:
-            item.is_open = True
-            self._succeed(subtask, t)
-            if action != "flick":  # the lid (cap) is in the right hand
-                self.lid_state[name] = "in_hand"
-                self._lid_in_hand = np.linalg.inv(T_ee[Side.RIGHT]) @ self.lids[name].T_world_box
-        else:
-            if action == "twist":
-                why = f"{self.twists[name]} of {TWISTS} twists ({self._lid_miss})"
-            self._fail(subtask, why or self._lid_miss)
-
-    def _lid_aside(self, name: str) -> None:
-        if self.lid_state[name] == "in_hand":
-            self.lid_state[name] = "aside"
-            self.lids[name].T_world_box = pose(*ASIDE[:2], TABLE_TOP + 0.01)
-
-    def _pour_rule(self, side: Side, name: str, receiver: str, subtask: str, t: float) -> None:
-        item, recv = self.items[name], self.items[receiver]
-        mouth, rim = top_centre(item.box), top_centre(recv.box)
-        off = float(np.linalg.norm(mouth[:2] - rim[:2]))
-        if item.holder != side:
-            why = f"{name} not in the {side.label} hand"
-        elif not item.is_open:
-            why = f"{name} is closed"
-        elif not item.full:
-            why = f"{name} is empty"
-        elif tilt_angle(item.box.T_world_box) < POUR_ANGLE:
-            why = f"tilted only {math.degrees(tilt_angle(item.box.T_world_box)):.0f} deg"
-        elif off > recv.radius - POUR_MARGIN or mouth[2] < rim[2]:
-            why = f"poured {1e3 * off:.0f} mm off the {receiver}'s axis"
-        else:
-            item.full, recv.full = False, True
-            self._succeed(subtask, t)
+        if name.startswith("plate"):
+            setting = np.array(SETTING) + [0.0, 0.0, PLATE_PITCH * self.plates_set]
+            miss = float(np.linalg.norm(T_ee[side, :3, 3] - setting))
+            item.gone = True
+            if miss <= SET_TOL:
+                self.plates_set += 1
+                self._succeed(name, t)
+                item.box.T_world_box = pose(*(setting - [0.0, 0.0, 0.03]))
+            else:
+                self._fail(name, f"set {1e3 * miss:.0f} mm from its place")
+                item.box.T_world_box[2, 3] = PLATE_SIZE[2] / 2
             return
-        self._fail(subtask, why)
+        if name == "bowl":
+            # a full bowl carried by its rim spills if it tilted too far
+            spilled = item.max_tilt > SPILL_TILT
+            self._place_bowl(t, "let go", f"spilled: tilted {math.degrees(item.max_tilt):.0f} deg"
+                             if spilled else None)  # fmt: skip
+            return
+        _settle(item)
+
+    def _egg_split(self, T_ee: np.ndarray, t: float) -> None:
+        for name, item in self.items.items():
+            if not name.startswith("egg") or item.holders != frozenset(SIDES):
+                continue
+            gap = float(np.linalg.norm(T_ee[Side.LEFT, :3, 3] - T_ee[Side.RIGHT, :3, 3]))
+            if gap < MEET_DISTANCE + CRACK_PULL:
+                continue
+            item.holders, item.grip_side, item.gone = frozenset(), None, True
+            split = 0.5 * (T_ee[Side.LEFT, :3, 3] + T_ee[Side.RIGHT, :3, 3])
+            bowl = self.items["bowl"].box
+            off = float(np.linalg.norm(split[:2] - bowl.centre[:2]))
+            if off <= 0.5 * BOWL_SIZE[0] - POUR_MARGIN and split[2] > top_centre(bowl)[2]:
+                self._succeed(name, t)
+                item.box.T_world_box = pose(*bowl.centre[:2], TABLE_TOP + 0.03)  # in the bowl
+            else:
+                self._fail(name, f"egg opened {1e3 * off:.0f} mm from the bowl's centre")
+                item.box.T_world_box = pose(*split[:2], TABLE_TOP + EGG_SIZE[2] / 2)
+
+    def _lid_work(self, T_ee: np.ndarray, t: float) -> None:
+        """Flicks (thumb contact) and pulls / twists (a gripped lid) in progress."""
+        p, R = T_ee[Side.RIGHT, :3, 3], T_ee[Side.RIGHT, :3, :3]
+        if self._contact is None:  # a new thumb contact on a flip-top
+            for name, (_, _, action, _) in CONTAINERS.items():
+                lid = top_centre(self.items[name].box) + LID_REACH
+                touching = self.lid_state[name] == "on" and np.linalg.norm(p - lid) <= LID_TOL
+                if action == "flick" and touching:
+                    self._contact = _LidAction(
+                        name, T_ee[Side.RIGHT].copy(), self.items[name].box.centre.copy(), False
+                    )
+            return
+        contact = self._contact
+        item = self.items[contact.name]
+        action = CONTAINERS[contact.name][2]
+        lid = top_centre(item.box) + LID_REACH
+        if not contact.gripped and np.linalg.norm(p - lid) > LID_TOL:
+            self._contact = None  # the thumb left the lid
+            return
+        if contact.done:
+            return  # this contact already did its part
+        contact.slip = max(contact.slip, float(np.linalg.norm(item.box.centre - contact.c0)))
+        subtask = f"open_{contact.name}"
+        turned = rotation_angle(contact.T0[:3, :3].T @ R)
+        if contact.slip > SLIP_TOL:
+            self._fail(subtask, f"the {contact.name} moved {1e3 * contact.slip:.0f} mm")
+            contact.done = True
+        elif action == "flick" and turned >= TURN_ANGLE:
+            self.lid_state[contact.name], item.is_open = "open", True
+            self._succeed(subtask, t)
+            contact.done = True
+        elif action == "pull" and p[2] - contact.T0[2, 3] >= PULL_RISE:
+            contact.done = True
+            if Side.LEFT not in item.holders:
+                self._fail(subtask, "the standing canister came up with its lid")
+            else:
+                self._lid_off(contact.name, T_ee, t)
+        elif action == "twist" and turned >= TURN_ANGLE:
+            contact.done = True
+            if Side.LEFT not in item.holders:
+                self._fail(subtask, "the standing bottle turned with its cap")
+                return
+            self.twists[contact.name] += 1
+            if self.twists[contact.name] >= TWISTS:
+                self._lid_off(contact.name, T_ee, t)
+            else:
+                self._fail(subtask, f"{self.twists[contact.name]} of {TWISTS} twists")
+
+    def _lid_off(self, name: str, T_ee: np.ndarray, t: float) -> None:
+        self.lid_state[name], self.items[name].is_open = "in_hand", True
+        self._lid_in_hand = np.linalg.inv(T_ee[Side.RIGHT]) @ self.lids[name].T_world_box
+        self._succeed(f"open_{name}", t)
+
+    def _pours(self, t: float) -> None:
+        """A held, open, full container tilted past POUR_ANGLE empties: into the
+        receiver under its mouth, or onto the table."""
+        for name, item in self.items.items():
+            if not (item.holders and item.is_open and item.full):
+                continue
+            if name in RECEIVERS[:2] or tilt_angle(item.box.T_world_box) < POUR_ANGLE:
+                continue
+            mouth = top_centre(item.box)
+            item.full = False
+            into, highest = None, -math.inf  # the stream falls into the first rim it meets
+            for receiver in RECEIVERS:
+                recv = self.items[receiver]
+                rim = top_centre(recv.box)
+                off = float(np.linalg.norm(mouth[:2] - rim[:2]))
+                under = off <= recv.radius - POUR_MARGIN and highest < rim[2] <= mouth[2]
+                if receiver != name and under:
+                    into, highest = receiver, rim[2]
+            if into is not None:
+                self.items[into].full = True
+            subtask = self._pour_subtask(name, into)
+            if subtask is None:
+                continue
+            if into is not None and self._pour_target(name) == into:
+                self._succeed(subtask, t)
+            else:
+                self._fail(subtask, f"poured {name} {'into the ' + into if into else 'beside'}")
+
+    def _pour_target(self, name: str) -> str | None:
+        if name in POURS:
+            return POURS[name][0]
+        k = sum(f"mix_{j}" in self.done for j in (1, 2, 3))
+        return MIXES[k][1] if k < 3 and MIXES[k][0] == name else None
+
+    def _pour_subtask(self, name: str, into: str | None) -> str | None:
+        if name in POURS:
+            return POURS[name][1]
+        k = sum(f"mix_{j}" in self.done for j in (1, 2, 3))
+        return f"mix_{k + 1}" if k < 3 else None
 
     def _carry_bowl(self, T_ee: np.ndarray, t: float) -> None:
+        bowl = self.items["bowl"]
+        if bowl.grip_side is not None or bowl.gone:
+            return  # one-handed (gripped by the rim), or already placed
         if self._bowl_state == "resting" and self.bowl_grip.take(T_ee):
             self._bowl_state = "carried"
         elif self._bowl_state == "carried" and not self.bowl_grip.carry(T_ee):
             self._bowl_state = "released"
             self._place_bowl(t, f"slipped {1e3 * self.bowl_grip.max_slip:.0f} mm")
 
-    def _bowl_not_gripped(self) -> None:
-        if self._bowl_state == "resting":
-            self._fail("move_bowl", "the palms never gripped the bowl")
-
-    def _grip_rim(self, T_ee: np.ndarray) -> None:
+    def _place_bowl(self, t: float, how: str, spilled: str | None = None) -> None:
         bowl = self.items["bowl"]
-        rim = bowl.box.centre + BOWL_RIM_GRIP
-        miss = float(np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - rim))
-        if miss <= GRIP_TOL:
-            bowl.holder, bowl.max_tilt = Side.RIGHT, 0.0
-            bowl.T_ee_box = np.linalg.inv(T_ee[Side.RIGHT]) @ bowl.box.T_world_box
-        else:
-            self._fail("move_bowl", f"rim grip missed by {1e3 * miss:.0f} mm")
-
-    def _release_rim(self, t: float) -> None:
-        bowl = self.items["bowl"]
-        if bowl.holder != Side.RIGHT:
-            return
-        bowl.holder = None
-        if bowl.max_tilt > SPILL_TILT:
-            self._fail("move_bowl", f"spilled: tilted {math.degrees(bowl.max_tilt):.0f} deg")
-        self._place_bowl(t, "let go")
-
-    def _place_bowl(self, t: float, how: str) -> None:
-        box = self.items["bowl"].box
+        box = bowl.box
         bottom = box.centre[2] - 0.5 * BOWL_SIZE[2]
         error = float(np.linalg.norm(box.centre[:2] - np.array(BOWL_TARGET)))
         on_table = abs(bottom - TABLE_TOP) <= PLACE_HEIGHT_TOL
-        _settle(self.items["bowl"])
-        if on_table and error <= PLACE_TOL:
+        _settle(bowl)
+        if spilled is not None:
+            self._fail("move_bowl", spilled)
+        elif on_table and error <= PLACE_TOL:
             self._succeed("move_bowl", t)
+            bowl.gone = True  # placed: not taken again
         else:
             where = f"{1e3 * error:.0f} mm from the target" if on_table else "in the air"
             self._fail("move_bowl", f"{how} {where}")
             if not on_table:
                 box.T_world_box[2, 3] = 0.5 * BOWL_SIZE[2]  # on the floor
-
-    def _pass_plate(self, name: str, T_ee: np.ndarray) -> None:
-        plate = self.items[name]
-        gap = float(np.linalg.norm(T_ee[Side.LEFT, :3, 3] - T_ee[Side.RIGHT, :3, 3]))
-        plate.closest = min(plate.closest, gap)
-        if plate.holder == Side.RIGHT and gap <= PASS_DISTANCE:
-            plate.holder, plate.passed = Side.LEFT, True
-            plate.T_ee_box = np.linalg.inv(T_ee[Side.LEFT]) @ plate.box.T_world_box
-
-    def _after_pass(self, name: str, subtask: str) -> None:
-        plate = self.items[name]
-        if plate.holder == Side.RIGHT:  # the right hand opens: the plate falls
-            plate.holder = None
-            plate.box.T_world_box[2, 3] = PLATE_SIZE[2] / 2
-            self._fail(subtask, f"not passed (hands {1e3 * plate.closest:.0f} mm apart)")
-
-    def _set_plate(self, side: Side, subtask: str, T_ee, t: float, setting: np.ndarray) -> None:
-        miss = float(np.linalg.norm(T_ee[side, :3, 3] - setting))
-        if miss <= SET_TOL:
-            self._succeed(subtask, t)
-        else:
-            self._fail(subtask, f"set {1e3 * miss:.0f} mm from its place")
-
-    # -- tick ---------------------------------------------------------------------------
-    def rules(self, command: Command) -> None:
-        T_ee, t = command.T_world_ee, command.t
-        while self._events and self._events[0][0] <= t:
-            self._events.pop(0)[2](T_ee, t)
-        for t0, t1, rule in self._monitors:
-            if t0 <= t < t1:
-                rule(T_ee, t)
-        for item in self.items.values():
-            if item.holder is not None:
-                item.box.T_world_box = T_ee[item.holder] @ item.T_ee_box
-                item.max_tilt = max(item.max_tilt, tilt_angle(item.box.T_world_box))
-        if any(state == "in_hand" for state in self.lid_state.values()):
-            for name, state in self.lid_state.items():
-                if state == "in_hand":
-                    self.lids[name].T_world_box = T_ee[Side.RIGHT] @ self._lid_in_hand
-        self._place_lids()
+                bowl.gone = True
 
     def _place_lids(self) -> None:
         for name, state in self.lid_state.items():
-            if state == "on":
+            if state in ("on", "open"):
                 box = self.items[name].box
                 T = box.T_world_box.copy()
                 T[:3, 3] = top_centre(box) + T[:3, 2] * 0.01
+                if state == "open":  # hinged open: standing up behind the top
+                    T[:3, 3] += T[:3, 0] * -0.04
                 self.lids[name].T_world_box = T
 
     def outcome(self) -> ScenarioOutcome:
@@ -707,7 +847,7 @@ class Breakfast(Scenario):
             metrics={
                 "done": ",".join(done),
                 "failed": "; ".join(
-                    f"{s}: {self.failed.get(s, 'not reached')}" for s in SUBTASKS if s not in done
+                    f"{s}: {self.why.get(s, 'not reached')}" for s in SUBTASKS if s not in done
                 ),
             },
         )
@@ -715,11 +855,16 @@ class Breakfast(Scenario):
 
 def _cup_name(side: Side) -> str:
     """The cup each hand holds in the two-handed mixing: A left, B right."""
-    return "A" if side == Side.LEFT else "B"
+    return "cup_A" if side == Side.LEFT else "cup_B"
 
 
-def _cup_hand(receiver: str) -> Side:
-    return Side.LEFT if receiver == "cup_A" else Side.RIGHT
+def _subtask_of(name: str) -> str:
+    """The sub-task an object's grasp belongs to (for the failure reasons)."""
+    if name.startswith(("egg", "plate")):
+        return name
+    if name in POURS:
+        return f"open_{name}"
+    return "move_bowl" if name == "bowl" else "mix_1"
 
 
 def _settle(item: _Item) -> None:

@@ -36,7 +36,7 @@ from qp_bimanual.command import Command
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, GripperEdges, pose
+from qp_bimanual.scenarios.world import Box, pose
 
 CUP_SIZE = (0.07, 0.07, 0.08)  # [m] drawn as a box; radius 0.035
 CUP_RADIUS = 0.035  # [m]
@@ -58,7 +58,6 @@ ATTEMPTS = 3  # grasps the operator tries per cup
 class Cups(Scenario):
     name = "cups"
     target_mode = "seeking"
-    closed_loop = True
     s_max = 5
     t_max = 120.0  # [s]
 
@@ -77,7 +76,6 @@ class Cups(Scenario):
         self.stack_height = 1  # cups in the stack
         self.held: dict[Side, tuple[Side, int] | None] = {Side.LEFT: None, Side.RIGHT: None}
         self.offsets: dict[tuple[Side, int], np.ndarray] = {}
-        self.grippers = GripperEdges()
         self.knocked = 0
         self.missed_grasps = 0
         self.t_done = math.nan
@@ -142,19 +140,15 @@ class Cups(Scenario):
         yield Hold(0.5)
 
     def rules(self, command: Command) -> None:
-        T_ee, t = command.T_world_ee, command.t
-        closing, opening = self.grippers.update(command.grip)
-        for side in closing:
-            self._grasp(side, T_ee)
-        for side in opening:
-            self._release(side, t)
+        T_ee = command.T_world_ee
         for side in SIDES:
             key = self.held[side]
             if key is not None:
                 self.cups[key].T_world_box = T_ee[side] @ self.offsets[key]
         self._knocks(T_ee)
 
-    def _grasp(self, side: Side, T_ee: np.ndarray) -> None:
+    def gripper_closed(self, side: Side, command: Command) -> None:
+        T_ee = command.T_world_ee
         standing = [key for key, state in self.state.items() if state == "standing"]
         if not standing:
             return
@@ -168,7 +162,8 @@ class Cups(Scenario):
         in_hand[:3, 3] = p - [0.0, OUTWARD[side] * GRIP_OFFSET, 0.0]
         self.offsets[key] = np.linalg.inv(T_ee[side]) @ in_hand
 
-    def _release(self, side: Side, t: float) -> None:
+    def gripper_opened(self, side: Side, command: Command) -> None:
+        t = command.t
         key = self.held[side]
         if key is None:
             return

@@ -38,7 +38,7 @@ from qp_bimanual.command import Command
 from qp_bimanual.hands import Side
 from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, GripperEdges, pose
+from qp_bimanual.scenarios.world import Box, pose
 
 BOTTLE_SIZE = (0.06, 0.06, 0.18)  # [m]
 TABLE_TOP = 0.90  # [m]
@@ -61,7 +61,6 @@ def _angle(R_a: np.ndarray, R_b: np.ndarray) -> float:
 class OpenBottle(Scenario):
     name = "open_bottle"
     target_mode = "hold_still"
-    closed_loop = True
     s_max = CYCLES
     t_max = 120.0  # [s]
 
@@ -82,7 +81,6 @@ class OpenBottle(Scenario):
         self.slips = 0
         self.max_slip = 0.0
         self.missed_grasps = 0
-        self.grippers = GripperEdges()
         grasp = self.bottle.centre.copy()  # the left palm on the bottle's side
         grasp[1] += BOTTLE_SIZE[1] / 2
         self.grasp_point = grasp
@@ -160,20 +158,25 @@ class OpenBottle(Scenario):
             T[:3, 3] += T[:3, 0] * -0.03
         self.lid.T_world_box = T
 
+    def gripper_closed(self, side: Side, command: Command) -> None:
+        if side != Side.LEFT or self.state != "on_table":
+            return
+        T_ee = command.T_world_ee
+        p = T_ee[Side.LEFT, :3, 3]
+        if np.linalg.norm(p - self.grasp_point) <= GRASP_TOL:
+            self.state = "held"
+            in_hand = self.bottle.T_world_box.copy()
+            in_hand[:3, 3] = p - [0.0, BOTTLE_SIZE[1] / 2, 0.0]
+            self.T_ee_bottle = np.linalg.inv(T_ee[Side.LEFT]) @ in_hand
+        else:
+            self.missed_grasps += 1
+
+    def gripper_opened(self, side: Side, command: Command) -> None:
+        if side == Side.LEFT and self.state == "held":
+            self._put_down()
+
     def rules(self, command: Command) -> None:
         T_ee = command.T_world_ee
-        closing, opening = self.grippers.update(command.grip)
-        if Side.LEFT in closing and self.state == "on_table":
-            p = T_ee[Side.LEFT, :3, 3]
-            if np.linalg.norm(p - self.grasp_point) <= GRASP_TOL:
-                self.state = "held"
-                in_hand = self.bottle.T_world_box.copy()
-                in_hand[:3, 3] = p - [0.0, BOTTLE_SIZE[1] / 2, 0.0]
-                self.T_ee_bottle = np.linalg.inv(T_ee[Side.LEFT]) @ in_hand
-            else:
-                self.missed_grasps += 1
-        if Side.LEFT in opening and self.state == "held":
-            self._put_down()
         if self.state == "held":
             self.bottle.T_world_box = T_ee[Side.LEFT] @ self.T_ee_bottle
             self._work_lid(command.t, T_ee)

@@ -41,7 +41,7 @@ from qp_bimanual.command import Command
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
-from qp_bimanual.scenarios.world import Box, GripperEdges, pose
+from qp_bimanual.scenarios.world import Box, pose
 
 PLATES = 3
 PLATE_SIZE = (0.22, 0.22, 0.015)  # [m] drawn as a thin square
@@ -59,7 +59,6 @@ ATTEMPTS = 3  # grasps the operator tries per plate
 class Plates(Scenario):
     name = "plates"
     target_mode = "self_handover"
-    closed_loop = True
     s_max = PLATES
     t_max = 120.0  # [s]
 
@@ -87,7 +86,6 @@ class Plates(Scenario):
         self.pass_distance = [math.nan] * PLATES  # robot end-effector distance at the pass
         self.missed_grasps = 0
         self._offset = [np.eye(4)] * PLATES
-        self.grippers = GripperEdges()
 
     def observation(self) -> dict[str, object]:
         return {"state": list(self.state), "holders": list(self.holders)}
@@ -150,18 +148,14 @@ class Plates(Scenario):
         yield Hold(0.5)
 
     def rules(self, command: Command) -> None:
-        T_ee, t = command.T_world_ee, command.t
-        closing, opening = self.grippers.update(command.grip)
-        for side in closing:
-            self._close(side, T_ee)
-        for side in opening:
-            self._open(side, T_ee, t)
+        T_ee = command.T_world_ee
         for k, holders in enumerate(self.holders):
             if holders:  # the plate follows the hand that took it last
                 side = Side.LEFT if Side.LEFT in holders else Side.RIGHT
                 self.plates[k].T_world_box = T_ee[side] @ self._offset[k]
 
-    def _close(self, side: Side, T_ee: np.ndarray) -> None:
+    def gripper_closed(self, side: Side, command: Command) -> None:
+        T_ee = command.T_world_ee
         if side == Side.RIGHT:
             k = next((k for k, s in enumerate(self.state) if s == "stacked"), None)
             if k is None or np.linalg.norm(T_ee[Side.RIGHT, :3, 3] - self._rim(k)) > GRIP_TOL:
@@ -181,7 +175,8 @@ class Plates(Scenario):
             self.holders[k] = frozenset(SIDES)
             self._offset[k] = np.linalg.inv(T_ee[Side.LEFT]) @ self.plates[k].T_world_box
 
-    def _open(self, side: Side, T_ee: np.ndarray, t: float) -> None:
+    def gripper_opened(self, side: Side, command: Command) -> None:
+        T_ee, t = command.T_world_ee, command.t
         for k, holders in enumerate(self.holders):
             if side not in holders:
                 continue

@@ -54,7 +54,6 @@ OUT = {Side.LEFT: 1.0, Side.RIGHT: -1.0}
 class TrashBin(Scenario):
     name = "trash_bin"
     target_mode = "fixed_offset"
-    closed_loop = True
     s_max = 1
     t_max = 120.0  # [s] the paper's two-minute trial
 
