@@ -422,6 +422,25 @@ def cmd_study(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_plot_study(args: argparse.Namespace) -> int:
+    import json
+
+    from qp_bimanual.scenarios.study import plot
+
+    out = check_output_dir(args.out, "--out")
+    out.mkdir(parents=True, exist_ok=True)
+    for path in args.studies:
+        check_input_file(Path(path), lambda problem, p=path: ConfigError(f"{p}: {problem}"))
+        try:
+            study = json.loads(Path(path).read_text(encoding="utf-8"))
+            target = out / f"{Path(path).stem}.png"
+            plot(study, target)
+        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+            raise ConfigError(f"{path}: not a study's --json output ({exc!r})") from None
+        print(target)
+    return 0
+
+
 def cmd_compare(args: argparse.Namespace) -> int:
     from qp_bimanual.compare import format_table, parse_backends, run_compare
 
@@ -747,6 +766,13 @@ def build_parser() -> argparse.ArgumentParser:
         "--json", metavar="PATH", help="write every run's measures as JSON ('-' = stdout)"
     )
     study.set_defaults(func=cmd_study)
+
+    plot_study = sub.add_parser(
+        "plot-study", help="the paper's bar chart (score mean ± s.e. per cell) of study JSONs"
+    )
+    plot_study.add_argument("studies", nargs="+", help="`qp-bimanual study --json` files")
+    plot_study.add_argument("--out", required=True, help="folder for NAME.png")
+    plot_study.set_defaults(func=cmd_plot_study)
 
     compare = sub.add_parser(
         "compare", help="QP against every groove-loss solver and variant on the same scenarios"

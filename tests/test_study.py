@@ -9,7 +9,7 @@ import pytest
 
 from qp_bimanual.cli import main
 from qp_bimanual.runs import RunSpec
-from qp_bimanual.scenarios.study import run_one, study_cells, summarise
+from qp_bimanual.scenarios.study import differences, run_one, study_cells, summarise
 
 
 def test_cells_are_the_papers_conditions() -> None:
@@ -54,3 +54,36 @@ def test_summary_is_mean_and_sample_sd() -> None:
     assert summary["score_sd"] == pytest.approx(0.7071, abs=1e-4)
     assert summary["successes"] == 3 and summary["successes_max"] == 4
     assert summary["completed"] == 1 and summary["time_completed_mean_s"] == 30.0
+
+
+def test_differences_count_operators_whose_outcome_changes_with_the_cell() -> None:
+    """Per classifier, each cell against the first one, operator by operator."""
+
+    def run(seed: int, success: int, score: float) -> dict:
+        return {"seed": seed, "success": success, "score": score}
+
+    study = {"cells": [
+        {"cell": "all off", "classifier": "oracle", "runs": [run(0, 0, 0.0), run(1, 1, 1.5)]},
+        {"cell": "all on", "classifier": "oracle", "runs": [run(0, 1, 1.9), run(1, 1, 1.505)]},
+        {"cell": "only x", "classifier": "oracle", "runs": [run(0, 0, 0.0), run(1, 1, 1.7)]},
+    ]}  # fmt: skip
+    d = differences(study)["oracle"]
+    assert d["all on"] == {"successes": 1, "score": 1, "operators": 2}
+    assert d["only x"] == {"successes": 0, "score": 1, "operators": 2}
+    assert "all off" not in d
+
+
+def test_plot_study_draws_the_papers_bar_chart_and_refuses_other_files(tmp_path, capsys) -> None:
+    runs = [{"seed": k, "success": 1, "score": 1.5 + 0.1 * k} for k in range(3)]
+    study = {"scenario": "trash_bin", "seeds": [0, 1, 2], "cells": [
+        {"cell": cell, "classifier": clf, "runs": runs}
+        for cell in ("all off", "all on") for clf in ("lstm", "oracle")
+    ]}  # fmt: skip
+    path = tmp_path / "trash_bin.json"
+    path.write_text(json.dumps(study))
+    assert main(["plot-study", str(path), "--out", str(tmp_path / "plots")]) == 0
+    png = tmp_path / "plots" / "trash_bin.png"
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and png.stat().st_size > 5000
+    (tmp_path / "notes.json").write_text("[1, 2]")
+    assert main(["plot-study", str(tmp_path / "notes.json"), "--out", str(tmp_path)]) == 2
+    assert "not a study's --json output" in capsys.readouterr().err

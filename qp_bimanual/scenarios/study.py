@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 import multiprocessing
+import os
 import statistics
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
@@ -122,6 +123,76 @@ def summarise(runs: list[dict]) -> dict:
     }
 
 
+def differences(study: dict) -> dict[str, dict[str, dict[str, int]]]:
+    """How often a cell's outcome differs from the first cell's (all off, or
+    single-arm) for the same operator (seed) and classifier: ``{classifier: {cell:
+    {"successes", "score", "operators"}}}``, the operators whose success count differs
+    and those whose score differs by at least 0.01."""
+    out: dict[str, dict[str, dict[str, int]]] = {}
+    first: dict[str, dict[int, dict]] = {}
+    for c in study["cells"]:
+        by_seed = {r["seed"]: r for r in c["runs"]}
+        base = first.setdefault(c["classifier"], by_seed)
+        if base is by_seed:
+            continue
+        common = [seed for seed in by_seed if seed in base]
+        out.setdefault(c["classifier"], {})[c["cell"]] = {
+            "successes": sum(by_seed[k]["success"] != base[k]["success"] for k in common),
+            "score": sum(abs(by_seed[k]["score"] - base[k]["score"]) >= 0.01 for k in common),
+            "operators": len(common),
+        }
+    return out
+
+
+def differences_markdown(study: dict) -> list[str]:
+    """:func:`differences` as markdown lines (one per classifier)."""
+    first = study["cells"][0]["cell"]
+    lines = []
+    for clf, cells in differences(study).items():
+        parts = [
+            f"{cell} {d['successes']}/{d['operators']} (score {d['score']})"
+            for cell, d in cells.items()
+        ]
+        lines.append(
+            f"operators whose successes differ from {first!r} ({clf}): " + ", ".join(parts)
+        )
+    return lines
+
+
+def plot(study: dict, path: str | os.PathLike[str], title: str | None = None) -> None:
+    """The paper's figure for a study: per cell, a bar of the mean compound score ± its
+    standard error over the operators, one bar per classifier (matplotlib, PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    classifiers = list(dict.fromkeys(c["classifier"] for c in study["cells"]))
+    cells = list(dict.fromkeys(c["cell"] for c in study["cells"]))
+    by = {(c["cell"], c["classifier"]): [r["score"] for r in c["runs"]] for c in study["cells"]}
+    width = 0.8 / len(classifiers)
+    fig, ax = plt.subplots(figsize=(1.6 + 1.5 * len(cells), 3.2))
+    for j, clf in enumerate(classifiers):
+        means = [statistics.fmean(by[cell, clf]) for cell in cells]
+        errors = [
+            statistics.stdev(by[cell, clf]) / math.sqrt(len(by[cell, clf]))
+            if len(by[cell, clf]) > 1
+            else 0.0
+            for cell in cells
+        ]
+        x = [i + (j - (len(classifiers) - 1) / 2) * width for i in range(len(cells))]
+        ax.bar(x, means, width, yerr=errors, capsize=3, label=clf)
+    ax.set_xticks(range(len(cells)), cells)
+    ax.set_ylim(0.0, 2.0)
+    ax.set_ylabel("compound score (mean ± s.e.)")
+    n = len(study["seeds"])
+    ax.set_title(title or f"{study['scenario']}: {n} simulated operators")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def markdown(study: dict) -> str:
     """The study as a markdown table: one row per cell, one column per classifier."""
     classifiers = list(dict.fromkeys(c["classifier"] for c in study["cells"]))
@@ -144,6 +215,7 @@ def markdown(study: dict) -> str:
                 text += f", recognised {100 * s['frame_accuracy_mean']:.0f} %"
             parts.append(text)
         lines.append(f"| {cell} | " + " | ".join(parts) + " |")
+    lines += ["", *differences_markdown(study)]
     health = [c["summary"] for c in study["cells"]]
     lines.append("")
     lines.append(
@@ -154,4 +226,14 @@ def markdown(study: dict) -> str:
     return "\n".join(lines)
 
 
-__all__ = ["Cell", "markdown", "run_one", "run_study", "study_cells", "summarise"]
+__all__ = [
+    "Cell",
+    "differences",
+    "differences_markdown",
+    "markdown",
+    "plot",
+    "run_one",
+    "run_study",
+    "study_cells",
+    "summarise",
+]
