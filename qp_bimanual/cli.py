@@ -434,7 +434,7 @@ def cmd_plot_study(args: argparse.Namespace) -> int:
         try:
             study = json.loads(Path(path).read_text(encoding="utf-8"))
             target = out / f"{Path(path).stem}.png"
-            plot(study, target)
+            plot(study, target, f"{Path(path).stem}: {len(study['seeds'])} simulated operators")
         except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
             raise ConfigError(f"{path}: not a study's --json output ({exc!r})") from None
         print(target)
