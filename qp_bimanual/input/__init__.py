@@ -1,8 +1,9 @@
-"""Hand input: trajectory files (SPEC section 9), file replay, and three independently
+"""Hand input: trajectory files (SPEC section 9), file replay, three independently
 designed families of simulated operators (labelled, human-like motion for the demo,
-training, evaluation and scenarios): family A (:mod:`.simulated_operator`), family B
+training and evaluation): family A (:mod:`.simulated_operator`), family B
 (:mod:`.via_point_operator`) and family C (:mod:`.feedback_operator`, stochastic optimal
-feedback control)."""
+feedback control), and the scenarios' closed-loop operator
+(:mod:`.closed_loop_operator`, family A's person model stepped with the control loop)."""
 
 from qp_bimanual.input.feedback_operator import (
     FeedbackConfig,

@@ -1,9 +1,9 @@
 """The closed-loop simulated operator: a person stepped with the control loop, who
 watches the robot and acts on what they see.
 
-The scripted :class:`~qp_bimanual.input.TaskOperator` plans a whole trajectory before
-the run through the controller's exact inverse mapping and never looks at the robot.
-This operator is an agent instead. Each control tick it
+A pre-planned trajectory run through the controller's exact inverse mapping cannot fail
+and never looks at the robot (the scenarios' scripted operator until issue 14). This
+operator is an agent instead. Each control tick it
 
 1. **observes** what a person at the robot's side sees: the robot's end-effector
    positions and the task's object states (:meth:`ClosedLoopOperator.observe`, called by
