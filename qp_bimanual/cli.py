@@ -424,6 +424,7 @@ def cmd_study(args: argparse.Namespace) -> int:
 
 def cmd_plot_study(args: argparse.Namespace) -> int:
     import json
+    import statistics
 
     from qp_bimanual.scenarios.study import plot
 
@@ -435,7 +436,10 @@ def cmd_plot_study(args: argparse.Namespace) -> int:
             study = json.loads(Path(path).read_text(encoding="utf-8"))
             target = out / f"{Path(path).stem}.png"
             plot(study, target, f"{Path(path).stem}: {len(study['seeds'])} simulated operators")
-        except (json.JSONDecodeError, UnicodeDecodeError, KeyError, TypeError) as exc:
+        except (
+            json.JSONDecodeError, UnicodeDecodeError, RecursionError, KeyError, TypeError,
+            ValueError, AttributeError, statistics.StatisticsError,
+        ) as exc:  # fmt: skip
             raise ConfigError(f"{path}: not a study's --json output ({exc!r})") from None
         print(target)
     return 0

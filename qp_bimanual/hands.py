@@ -15,6 +15,8 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from qp_bimanual.errors import ConfigError
+
 
 class Side(IntEnum):
     """A hand / arm. The integer value indexes every per-side array."""
@@ -44,7 +46,12 @@ def clean_grip(grip: object) -> np.ndarray | None:
     ``None``: no trigger)."""
     if grip is None:
         return None
-    g = np.array(grip, dtype=float).reshape(2)
+    try:
+        g = np.array(grip, dtype=float).reshape(2)
+    except (TypeError, ValueError):
+        raise ConfigError(
+            f"grip must be two gripper commands (left, right) in [0, 1], got {grip!r}"
+        ) from None
     finite = np.isfinite(g)
     g[finite] = np.clip(g[finite], 0.0, 1.0)
     g[~finite] = np.nan

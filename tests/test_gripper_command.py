@@ -114,3 +114,12 @@ def test_a_recording_keeps_the_gripper_commands(default_robot, tmp_path: Path) -
     recording = read_recording(path)
     np.testing.assert_array_equal(recording.grip, grips)
     np.testing.assert_array_equal(read_trajectory(path).grip, grips)
+
+
+def test_a_grip_that_is_not_two_numbers_is_a_clear_error() -> None:
+    from qp_bimanual.errors import ConfigError
+
+    frame = hand_frame(0.0, REST_HANDS)
+    for bad in ([0.5], [0.1, 0.2, 0.3], ["open", "closed"]):
+        with pytest.raises(ConfigError, match="grip must be two gripper commands"):
+            HandFrame.from_poses(0.0, frame.position, frame.quaternion, grip=bad)

@@ -87,3 +87,12 @@ def test_plot_study_draws_the_papers_bar_chart_and_refuses_other_files(tmp_path,
     (tmp_path / "notes.json").write_text("[1, 2]")
     assert main(["plot-study", str(tmp_path / "notes.json"), "--out", str(tmp_path)]) == 2
     assert "not a study's --json output" in capsys.readouterr().err
+
+
+def test_plot_study_refuses_a_study_with_an_empty_cell(tmp_path, capsys) -> None:
+    study = {"scenario": "cups", "seeds": [0], "cells": [
+        {"cell": "all off", "classifier": "oracle", "runs": []}]}  # fmt: skip
+    path = tmp_path / "empty.json"
+    path.write_text(json.dumps(study))
+    assert main(["plot-study", str(path), "--out", str(tmp_path)]) == 2
+    assert "not a study's --json output" in capsys.readouterr().err
