@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import TextIO
 
 from qp_bimanual.errors import ConfigError, QPBimanualError, TrajectoryFileError
+from qp_bimanual.executors import EXECUTORS
 from qp_bimanual.guards import (
     MAX_GOAL_NOISE,
     check_input_file,
@@ -401,12 +402,14 @@ def cmd_run(args: argparse.Namespace) -> int:
 
 
 def cmd_study(args: argparse.Namespace) -> int:
+    from qp_bimanual.executors import Executor
     from qp_bimanual.scenarios import scenario_class
     from qp_bimanual.scenarios.study import markdown, run_study
 
     scenario_class(args.name)  # a clear error before any worker starts
     if args.seeds < 1 or args.jobs < 1:
         raise ConfigError("--seeds and --jobs must be at least 1")
+    executor = Executor(args.executor, args.jobs, args.ray_address)
     base = RunSpec(
         robot=args.robot,
         model=args.model,
@@ -417,7 +420,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         perturb_goals=args.perturb_goals,
     )
     seeds = list(range(args.first_seed, args.first_seed + args.seeds))
-    study = run_study(args.name, seeds, tuple(args.classifier), args.jobs, base)
+    study = run_study(args.name, seeds, tuple(args.classifier), executor, base)
     _emit(args.json, json_text(study), markdown(study))
     return 0
 
@@ -753,7 +756,20 @@ def build_parser() -> argparse.ArgumentParser:
         "--classifier", nargs="+", choices=("lstm", "oracle"), default=["lstm", "oracle"],
         help="classifiers to compare (default both)",
     )  # fmt: skip
-    study.add_argument("--jobs", type=_JOBS, default=2, help="worker processes (default 2)")
+    study.add_argument(
+        "--jobs", type=_JOBS, default=2,
+        help="local worker processes, or the CPUs of a local Ray instance (default 2)",
+    )  # fmt: skip
+    study.add_argument(
+        "--executor", choices=EXECUTORS, default="local",
+        help="where the runs execute: local processes (default) or ray (the optional "
+        "extra: pip install -e \".[ray]\")",
+    )  # fmt: skip
+    study.add_argument(
+        "--ray-address", default=None, metavar="ADDRESS",
+        help="join this running Ray cluster (auto, HOST:PORT or ray://HOST:10001; "
+        "default: start a local instance); needs --executor ray",
+    )  # fmt: skip
     study.add_argument("--robot", default="qpb-torso", help="robot (default qpb-torso)")
     study.add_argument("--model", default=None, help="action classifier model (.npz)")
     study.add_argument(

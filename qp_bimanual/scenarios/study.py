@@ -6,21 +6,21 @@
 * Study 1 (``breakfast``) has three: ``single-arm``, ``unassisted``, ``assisted``.
 
 Each run is exactly the ``run`` command's (one :class:`~qp_bimanual.runs.RunSpec`, the
-same code path, headless) with the cell's settings and the seed; runs go to ``jobs``
-worker processes. The operators
-are simulated: the table is a simulated study, never a human-subject result.
+same code path, headless) with the cell's settings and the seed; the runs go to an
+:class:`~qp_bimanual.executors.Executor` (this process, local worker processes or a Ray
+cluster; the result is the same on each). The operators are simulated: the table is a
+simulated study, never a human-subject result.
 """
 
 from __future__ import annotations
 
 import math
-import multiprocessing
 import os
 import statistics
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.executors import Executor
 from qp_bimanual.runs import RunSpec, run_scenario
 
 
@@ -61,12 +61,13 @@ def run_study(
     scenario: str,
     seeds: list[int],
     classifiers: tuple[str, ...] = ("lstm", "oracle"),
-    jobs: int = 1,
+    executor: Executor | None = None,
     base: RunSpec | None = None,
 ) -> dict:
     """Every cell × classifier × seed of ``scenario``'s study. ``base``: the settings
     every run shares (robot, model, mirror coupling, ...; default :class:`RunSpec`'s);
     each cell then sets its condition or modes, the classifier and the seed.
+    ``executor``: where the runs go (default: one after another in this process).
 
     Returns ``{"scenario", "seeds", "cells": [{"cell", "classifier", "runs": [...],
     "summary": {...}}]}`` with each run's report trimmed to its measures."""
@@ -78,12 +79,8 @@ def run_study(
     specs = [
         cell.spec(base).replace(classifier=clf, seed=seed) for cell, clf in plan for seed in seeds
     ]
-    names = [scenario] * len(specs)
-    if jobs > 1:  # spawned workers: nothing (threads, solver state) is inherited
-        with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
-            reports = list(pool.map(run_one, specs, names))
-    else:
-        reports = [run_one(spec, name) for spec, name in zip(specs, names)]
+    executor = executor if executor is not None else Executor()
+    reports = executor.map(run_one, specs, [scenario] * len(specs))
     out = []
     for k, (cell, clf) in enumerate(plan):
         runs = [_trim(r) for r in reports[k * len(seeds) : (k + 1) * len(seeds)]]
