@@ -19,7 +19,7 @@ from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.classifier import HIDDEN_SIZE, ActionClassifier, LSTMWeights, ModelCheckpoint
 from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
 from qp_bimanual.features import ClockedFeatureStream, FeatureConfig
-from qp_bimanual.input import SimulatedOperatorSource
+from qp_bimanual.operators import SimulatedOperatorSource
 
 
 def _random_model() -> ModelCheckpoint:

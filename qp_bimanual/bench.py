@@ -79,7 +79,7 @@ class _Bench:
         from qp_bimanual.classifier import ActionClassifier
         from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
         from qp_bimanual.controller import ControllerConfig, SharedController
-        from qp_bimanual.input import SimulatedOperatorSource
+        from qp_bimanual.operators import SimulatedOperatorSource
         from qp_bimanual.policy import AssistanceConfig
         from qp_bimanual.robot import load_robot
         from qp_bimanual.safety import ClearanceMonitor

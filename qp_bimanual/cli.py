@@ -461,7 +461,7 @@ def cmd_compare(args: argparse.Namespace) -> int:
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
-    from qp_bimanual.input import SimulatedOperatorSource
+    from qp_bimanual.operators import SimulatedOperatorSource
 
     tick_count(args.duration, args.dt, lambda problem: ConfigError(f"--duration: {problem}"))
     source = SimulatedOperatorSource(duration=args.duration, seed=args.seed)
@@ -528,7 +528,7 @@ def _noise_scaled(config_type: type, lo: float, hi: float):
 
 
 def cmd_generate_data(args: argparse.Namespace) -> int:
-    from qp_bimanual.input.operator_dataset import MANIFEST_NAME
+    from qp_bimanual.operators.dataset import MANIFEST_NAME
 
     tick_count(
         args.minutes * 60.0,
@@ -539,11 +539,11 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
 
     if args.family in ("b", "c"):
         if args.family == "b":
-            from qp_bimanual.input.via_point_operator import ViaPointConfig as Config
-            from qp_bimanual.input.via_point_operator import generate_dataset_b as write
+            from qp_bimanual.operators.via_point_operator import ViaPointConfig as Config
+            from qp_bimanual.operators.via_point_operator import generate_dataset_b as write
         else:
-            from qp_bimanual.input.feedback_operator import FeedbackConfig as Config
-            from qp_bimanual.input.feedback_operator import generate_dataset_c as write
+            from qp_bimanual.operators.feedback_operator import FeedbackConfig as Config
+            from qp_bimanual.operators.feedback_operator import generate_dataset_c as write
         paths = write(
             args.out,
             args.operators,
@@ -555,7 +555,7 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
             _noise_scaled(Config, *args.noise_scale),
         )
     else:
-        from qp_bimanual.input.simulated_operator import GeneratorConfig, generate_dataset
+        from qp_bimanual.operators import GeneratorConfig, generate_dataset
 
         config = GeneratorConfig(noise_scale=tuple(args.noise_scale))
         paths = generate_dataset(
@@ -877,8 +877,8 @@ def build_parser() -> argparse.ArgumentParser:
         default="a",
         help="simulated-operator family: a = beta submovements and a macro grammar "
         "(default), b = minimum-jerk via points and an activity script "
-        "(qp_bimanual.input.via_point_operator), c = stochastic optimal feedback control "
-        "and a semi-Markov task grammar (qp_bimanual.input.feedback_operator)",
+        "(qp_bimanual.operators.via_point_operator), c = stochastic optimal feedback control "
+        "and a semi-Markov task grammar (qp_bimanual.operators.feedback_operator)",
     )
     gd.add_argument(
         "--minutes",

@@ -32,7 +32,7 @@ from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import axis_angle_to_matrix, matrix_to_quat, pose_inverse, rotation_angle
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.input.simulated_operator import min_jerk
+from qp_bimanual.operators.primitives import min_jerk
 from qp_bimanual.policy import AssistanceConfig, AssistanceFlags
 from qp_bimanual.robot import DEFAULT_ROBOT, LoadedRobot, load_robot
 

@@ -1,7 +1,7 @@
 """Scenario: the default robot follows a simulated operator's two hands in the meshcat
 viewer.
 
-The motion comes from the action generator (``qp_bimanual.input.simulated_operator``):
+The motion comes from the action generator (``qp_bimanual.operators.submovement_operator``):
 with the default seed, 20 s of a two-handed carry, one hand holding while the other
 works, a handover and a reach, with tremor and postural drift. Run from a checkout:
 

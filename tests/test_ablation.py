@@ -10,8 +10,8 @@ import pytest
 from qp_bimanual.ablation import FLOOR_MM, TOLERANCE, ablate_file
 from qp_bimanual.assist_metrics import EngagementMetrics
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
 from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
+from qp_bimanual.operators import GeneratorConfig, OperatorStyle, SimulatedOperator
 from qp_bimanual.runs import RunSpec
 
 

@@ -13,7 +13,7 @@ from qp_bimanual.conditions import condition_config, parse_assist
 from qp_bimanual.controller import SharedController
 from qp_bimanual.geometry import axis_angle_to_matrix
 from qp_bimanual.hands import Side
-from qp_bimanual.input import SimulatedOperatorSource
+from qp_bimanual.operators import SimulatedOperatorSource
 from qp_bimanual.robot import load_robot
 from qp_bimanual.session import run_session
 

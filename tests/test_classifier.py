@@ -86,7 +86,7 @@ def test_online_update_equals_batch_decisions_at_any_input_rate(rate: float) -> 
     recording resampled onto the model clock."""
     from qp_bimanual.classifier.dataset import sequence_from_trajectory
     from qp_bimanual.classifier.evaluate import decide
-    from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
+    from qp_bimanual.operators import GeneratorConfig, OperatorStyle, SimulatedOperator
 
     ckpt = _random_checkpoint(window=5)
     style = OperatorStyle.sample(np.random.default_rng(7), GeneratorConfig())

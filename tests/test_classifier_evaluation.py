@@ -34,8 +34,8 @@ from qp_bimanual.classifier.evaluate import (
 from qp_bimanual.cli import main
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import N_FEATURES
-from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
 from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
+from qp_bimanual.operators import GeneratorConfig, OperatorStyle, SimulatedOperator
 
 HIDDEN = 8  # tiny LSTM: fast, and its outputs still vary with the input
 RECORDING_S = 20.0  # [s] per simulated recording

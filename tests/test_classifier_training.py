@@ -19,7 +19,7 @@ from qp_bimanual.classifier.dataset import (
 from qp_bimanual.classifier.evaluate import evaluate_sequences, near_change, sequence_events
 from qp_bimanual.classifier.train import TrainConfig, train
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.input import SimulatedOperatorSource
+from qp_bimanual.operators import SimulatedOperatorSource
 
 
 def _seq(operator: str, n: int = 50) -> LabelledSequence:
@@ -101,7 +101,7 @@ def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, r
     data: docs/classifier has the real scores)."""
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.input import generate_dataset, generate_dataset_b, generate_dataset_c
+    from qp_bimanual.operators import generate_dataset, generate_dataset_b, generate_dataset_c
 
     checkpoint = load_checkpoint(DEFAULT_MODEL)
     assert checkpoint.feature_config.feature_set == "invariant"
@@ -118,7 +118,7 @@ def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, r
 def test_features_on_worker_processes_equal_the_serial_ones(tmp_path) -> None:
     """Feature extraction on 2 processes gives the serial result, in the same order."""
     from qp_bimanual.classifier.dataset import load_sequences
-    from qp_bimanual.input import generate_dataset
+    from qp_bimanual.operators import generate_dataset
 
     generate_dataset(tmp_path, operators=3, minutes=0.2, seed=7, rate_hz=60.0)
     serial = load_sequences([tmp_path], 100.0)

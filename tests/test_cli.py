@@ -11,7 +11,8 @@ import numpy as np
 import pytest
 
 from qp_bimanual.cli import main
-from qp_bimanual.input import REQUIRED_COLUMNS, SimulatedOperatorSource, write_trajectory
+from qp_bimanual.input import REQUIRED_COLUMNS, write_trajectory
+from qp_bimanual.operators import SimulatedOperatorSource
 from qp_bimanual.recorder import read_recording
 from tests.conftest import run_scenario_script
 

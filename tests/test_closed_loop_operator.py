@@ -1,4 +1,4 @@
-"""The closed-loop operator (qp_bimanual.input.closed_loop_operator), stepped against a
+"""The closed-loop operator (qp_bimanual.operators.closed_loop_operator), stepped against a
 stand-in robot that follows the true mapping exactly (or stays frozen): it reaches
 through a wrong belief of the mapping and corrects from what it sees, never sooner than
 its visuomotor delay; a robot that does not move makes its reach fail at the timeout;
@@ -16,8 +16,8 @@ import pytest
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input import GeneratorConfig, OperatorStyle
-from qp_bimanual.input.closed_loop_operator import (
+from qp_bimanual.operators import GeneratorConfig, OperatorStyle
+from qp_bimanual.operators.closed_loop_operator import (
     Carry,
     ClosedLoopConfig,
     ClosedLoopOperator,
@@ -28,7 +28,7 @@ from qp_bimanual.input.closed_loop_operator import (
     Reach,
     WaitUntil,
 )
-from qp_bimanual.input.mirror_movement import MIRROR_FADE
+from qp_bimanual.operators.mirror_movement import MIRROR_FADE
 
 DT = 0.01  # [s]
 EE0 = np.array([[0.40, 0.135, 1.075], [0.40, -0.135, 1.075]])  # [m] robot world

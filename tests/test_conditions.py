@@ -20,7 +20,7 @@ from qp_bimanual.conditions import (
 from qp_bimanual.controller import ControllerConfig, SharedController
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import Side
-from qp_bimanual.input import SimulatedOperatorSource
+from qp_bimanual.operators import SimulatedOperatorSource
 from qp_bimanual.policy import AssistanceFlags
 from qp_bimanual.robot import load_robot
 from qp_bimanual.session import run_session

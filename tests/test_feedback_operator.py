@@ -1,4 +1,4 @@
-"""Family-C simulated operators (qp_bimanual.input.feedback_operator)."""
+"""Family-C simulated operators (qp_bimanual.operators.feedback_operator)."""
 
 from __future__ import annotations
 
@@ -11,8 +11,9 @@ import pytest
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input import FeedbackConfig, FeedbackOperator, generate_dataset_c
-from qp_bimanual.input.feedback_operator import (
+from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
+from qp_bimanual.operators import FeedbackConfig, FeedbackOperator, generate_dataset_c
+from qp_bimanual.operators.feedback_operator import (
     FIXED_OFFSET,
     HAND_FIXED,
     HAND_SEEKING,
@@ -20,7 +21,6 @@ from qp_bimanual.input.feedback_operator import (
     SELF_HANDOVER,
     draw_style,
 )
-from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
 
 MINUTES_3 = 180.0  # s
 NOISY_SEED = 3  # a right-handed operator with tremor (from_seed)
@@ -181,9 +181,9 @@ def test_left_handed_operators_swap_roles() -> None:
     for dominant in ("left", "right"):
         style = next(st for st in styles if st.dominant == dominant and not st.still)
         op = FeedbackOperator(style, 7, config)
-        plan = op._planner.plan_until(900.0)  # the task grammar alone, no simulation
-        work = [lead for _, _, kind, lead in plan.episodes if kind == "work"]
-        seek = [lead for _, _, kind, lead in plan.episodes if kind == "seek"]
+        episodes = op.episodes(900.0)  # the task grammar alone, no simulation
+        work = [lead for _, _, kind, lead in episodes if kind == "work"]
+        seek = [lead for _, _, kind, lead in episodes if kind == "seek"]
         dom = int(style.dominant_side)
         assert sum(w == dom for w in work) > 0.6 * len(work), (dominant, work)
         assert sum(s == dom for s in seek) > 0.55 * len(seek), (dominant, seek)

@@ -25,7 +25,7 @@ from qp_bimanual.features import (
     clocked_features,
 )
 from qp_bimanual.hands import Side
-from qp_bimanual.input import GeneratorConfig, OperatorStyle, SimulatedOperator
+from qp_bimanual.operators import GeneratorConfig, OperatorStyle, SimulatedOperator
 from qp_bimanual.policy import ConfidenceGate
 
 INVARIANT = FeatureConfig(feature_set="invariant")

@@ -14,7 +14,7 @@ from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, HandSource, Side
 from qp_bimanual.input import HandTrajectory, read_trajectory
-from qp_bimanual.input.simulated_operator import (
+from qp_bimanual.operators.submovement_operator import (
     MANIFEST_NAME,
     GeneratorConfig,
     OperatorStyle,

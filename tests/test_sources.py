@@ -12,12 +12,8 @@ from hypothesis import strategies as st
 
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import HandSource, Side
-from qp_bimanual.input import (
-    HandTrajectory,
-    ReplaySource,
-    min_jerk,
-    write_trajectory,
-)
+from qp_bimanual.input import HandTrajectory, ReplaySource, write_trajectory
+from qp_bimanual.operators import min_jerk
 
 TIMES = np.array([0.0, 0.1, 0.2, 0.5, 0.6])
 

@@ -14,12 +14,7 @@ from hypothesis import strategies as st
 from qp_bimanual.actions import ACTION_LABELS
 from qp_bimanual.errors import TrajectoryFileError
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.input import (
-    REQUIRED_COLUMNS,
-    HandTrajectory,
-    read_trajectory,
-    write_trajectory,
-)
+from qp_bimanual.input import REQUIRED_COLUMNS, HandTrajectory, read_trajectory, write_trajectory
 
 HEADER = ",".join(REQUIRED_COLUMNS)
 LEFT = "0.35,0.2,1.0,0,0,0,1"

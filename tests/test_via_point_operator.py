@@ -1,4 +1,4 @@
-"""Family-B simulated operators (qp_bimanual.input.via_point_operator)."""
+"""Family-B simulated operators (qp_bimanual.operators.via_point_operator)."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.input.trajectory_file import HandTrajectory, read_trajectory
-from qp_bimanual.input.via_point_operator import (
+from qp_bimanual.operators.via_point_operator import (
     HAND_FIXED,
     HAND_SEEKING,
     MIN_JERK_PEAK,

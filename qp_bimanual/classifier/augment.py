@@ -16,7 +16,7 @@ Each augmented copy of a recording applies, with a fresh draw per copy:
   ``sympathetic_probability``: gain k_s ~ uniform(``sympathetic_gain``), the holding hand
   displaced by k_s times the working hand's displacement mirrored about the midline,
   during the recording's ``*_hand_fixed`` runs
-  (:func:`qp_bimanual.input.mirror_movement.add_mirror_movement`). People's holding hands
+  (:func:`qp_bimanual.operators.mirror_movement.add_mirror_movement`). People's holding hands
   follow their working hands a little (mirror movements); without this, a model learns
   that a hold needs a perfectly still hand.
 
@@ -37,8 +37,8 @@ import numpy as np
 from qp_bimanual.classifier.dataset import LabelledSequence, sequences_from_trajectories
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import FeatureConfig
-from qp_bimanual.input.mirror_movement import add_mirror_movement
 from qp_bimanual.input.trajectory_file import HandTrajectory
+from qp_bimanual.operators.mirror_movement import add_mirror_movement
 
 _MIRROR = np.array([1.0, -1.0, 1.0])  # reflection about the x–z plane, on positions
 _MIRROR_QUAT = np.array([-1.0, 1.0, -1.0, 1.0])  # M R M on (x, y, z, w)

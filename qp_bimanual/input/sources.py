@@ -1,5 +1,5 @@
 """File replay: a :class:`qp_bimanual.hands.HandSource` over a recorded trajectory (the
-simulated operator, :mod:`qp_bimanual.input.simulated_operator`, builds on it).
+simulated operator, :mod:`qp_bimanual.operators.submovement_operator`, builds on it).
 
 Poses are in the operator's tracking frame (x forward, y left, z up; metres;
 quaternions x, y, z, w).

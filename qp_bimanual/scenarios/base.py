@@ -1,7 +1,7 @@
 """What every scenario is: a simulated operator performing a task in front of the robot,
 a world of objects with kinematic success rules, and the paper's measures.
 
-The operator is a :class:`~qp_bimanual.input.closed_loop_operator.ClosedLoopOperator`
+The operator is a :class:`~qp_bimanual.operators.closed_loop_operator.ClosedLoopOperator`
 stepped with the control loop: it sees the robot and the objects through a visuomotor
 delay (the scenario reports them after its rules ran, :meth:`Scenario.observation`),
 aims through its own *mis-calibrated* belief of the mapping and corrects from what it
@@ -22,8 +22,8 @@ import numpy as np
 from qp_bimanual.command import Command
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input import GeneratorConfig, OperatorStyle
-from qp_bimanual.input.closed_loop_operator import (
+from qp_bimanual.operators import GeneratorConfig, OperatorStyle
+from qp_bimanual.operators.closed_loop_operator import (
     ClosedLoopConfig,
     ClosedLoopOperator,
     ClosedLoopPerson,
@@ -146,7 +146,7 @@ class Scenario(ABC):
     @abstractmethod
     def program(self) -> Program:
         """The operator's task, a generator of steps
-        (:mod:`qp_bimanual.input.closed_loop_operator`)."""
+        (:mod:`qp_bimanual.operators.closed_loop_operator`)."""
 
     def observation(self) -> dict[str, object]:
         """What the operator sees of the objects this tick (a snapshot: the operator

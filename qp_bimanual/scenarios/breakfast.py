@@ -87,7 +87,7 @@ import numpy as np
 from qp_bimanual.command import Command
 from qp_bimanual.geometry import axis_angle_to_matrix, rotation_angle
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.closed_loop_operator import (
+from qp_bimanual.operators.closed_loop_operator import (
     Carry,
     Grip,
     Hold,

@@ -39,7 +39,7 @@ import numpy as np
 
 from qp_bimanual.command import Command
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
+from qp_bimanual.operators.closed_loop_operator import Grip, Hold, Move, Program, Reach, WaitUntil
 from qp_bimanual.scenarios.base import Scenario, ScenarioOutcome
 from qp_bimanual.scenarios.world import Box, pose
 

@@ -42,10 +42,10 @@ Motor model (per hand, tracking frame)
   ``adaptation_rate`` of its summed corrections as an aiming bias (trial-by-trial
   visuomotor adaptation).
 * **Noise and coupling** act whenever the motor model says they do, never keyed on
-  labels: tremor and drift (:class:`~qp_bimanual.input.simulated_operator.PersonNoise`,
+  labels: tremor and drift (:class:`~qp_bimanual.operators.submovement_operator.PersonNoise`,
   the person model's ranges) on every sample; mirror movement of gain
   ``mirror_coupling`` while one hand works and the other is still
-  (:mod:`qp_bimanual.input.mirror_movement`'s law, computed online).
+  (:mod:`qp_bimanual.operators.mirror_movement`'s law, computed online).
 * **Trigger.** Closing or opening a gripper moves the trigger at a constant rate (full
   travel in ``trigger_time_s``); the hand is still meanwhile.
 * **Handover contact.** Where the hands meet, they stop ``contact_distance_m`` apart
@@ -72,15 +72,11 @@ from scipy.spatial.transform import Rotation
 from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, HandFrame, Side
-from qp_bimanual.input.mirror_movement import MIRROR_FADE
-from qp_bimanual.input.simulated_operator import (
-    GeneratorConfig,
-    OperatorStyle,
-    PersonNoise,
-    min_jerk,
-    rest_pose,
-)
 from qp_bimanual.input.trajectory_file import HandTrajectory
+from qp_bimanual.operators.mirror_movement import MIRROR_FADE
+from qp_bimanual.operators.noise import PersonNoise
+from qp_bimanual.operators.person import GeneratorConfig, OperatorStyle, rest_pose
+from qp_bimanual.operators.primitives import min_jerk
 
 Range = tuple[float, float]
 _MIRROR = np.array([1.0, -1.0, 1.0])  # the sagittal mirror, tracking frame

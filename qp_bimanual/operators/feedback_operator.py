@@ -2,7 +2,7 @@
 
 A third, independently designed generator of labelled two-hand motion (SPEC sections 2,
 3, 9) for training and, above all, held-out evaluation of the action classifier. It
-shares no motion code with family A (:mod:`.simulated_operator`) or family B
+shares no motion code with family A (:mod:`.submovement_operator`) or family B
 (:mod:`.via_point_operator`); only the label strings, the hand indices, the trajectory
 container and the dataset writer are common. Labels follow docs/classifier/labelling.md.
 
@@ -162,12 +162,12 @@ from scipy.spatial.transform import Rotation
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
+from qp_bimanual.input.trajectory_file import HandTrajectory
+from qp_bimanual.operators.dataset import (  # noqa: F401  (re-exported)
     MANIFEST_NAME,
     sample_times,
     write_family_dataset,
 )
-from qp_bimanual.input.trajectory_file import HandTrajectory
 
 FAMILY = "C"
 GENERATOR = "feedback_control"
@@ -1138,6 +1138,11 @@ class FeedbackOperator:
     @property
     def plan(self) -> _Plan:
         return self._planner.plan
+
+    def episodes(self, until: float) -> list[tuple[float, float, str, int]]:
+        """The task grammar's episodes up to ``until`` [s], without simulating any
+        motion: (start [s], end [s], task kind, lead side index) each."""
+        return list(self._planner.plan_until(float(until)).episodes)
 
     def _ensure(self, t_max: float) -> None:
         if self._grid is not None and t_max <= self._grid_end:

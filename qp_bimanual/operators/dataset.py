@@ -3,7 +3,7 @@ and a JSON manifest (``generate-data``; the classifier's loader reads
 ``operator_records[*].id`` and ``.file``), and the tracker-like sample timing
 (:func:`sample_times`) of families B and C.
 
-Motion-free on purpose: each family (:mod:`.simulated_operator`, :mod:`.via_point_operator`,
+Motion-free on purpose: each family (:mod:`.submovement_operator`, :mod:`.via_point_operator`,
 :mod:`.feedback_operator`) supplies how to draw a person and sample their motion, so the
 families share this file writer and nothing of their motion models.
 """

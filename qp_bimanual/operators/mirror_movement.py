@@ -12,7 +12,7 @@ plane of the tracking frame), and after the run the offset fades out linearly ov
 :data:`MIRROR_FADE`. The scenarios' closed-loop operator applies the same law online
 wherever its motor plan keeps one hand still while the other moves (the
 ``--mirror-coupling`` disturbance, never keyed on the labels the oracle reads:
-:mod:`qp_bimanual.input.closed_loop_operator`), and training augmentation where a
+:mod:`qp_bimanual.operators.closed_loop_operator`), and training augmentation where a
 recording's labels mark a hold (:func:`add_mirror_movement`), so that a holding hand need
 not be perfectly still to be recognised.
 """

@@ -2,7 +2,7 @@
 
 An independent second generator of labelled two-hand motion (SPEC sections 2, 3, 9) for
 training and judging the action classifier. It shares no motion code with family A
-(:mod:`qp_bimanual.input.simulated_operator`); only the label vocabulary, the hand
+(:mod:`qp_bimanual.operators.submovement_operator`); only the label vocabulary, the hand
 indices and the trajectory file format are common.
 
 Motion model
@@ -121,13 +121,13 @@ from scipy.spatial.transform import Rotation
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.hands import SIDES, Side
-from qp_bimanual.input.operator_dataset import (  # noqa: F401  (re-exported)
+from qp_bimanual.input.trajectory_file import HandTrajectory
+from qp_bimanual.operators.dataset import (  # noqa: F401  (re-exported)
     MANIFEST_NAME,
     class_counts,
     sample_times,
     write_family_dataset,
 )
-from qp_bimanual.input.trajectory_file import HandTrajectory
 
 MIN_JERK_PEAK = 1.875
 """Peak speed of a rest-to-rest minimum-jerk movement, in units of D/T."""
