@@ -10,14 +10,22 @@ better) is compared: the LSTM-assisted run *passes* a metric when
 
 i.e. it is never worse than no assistance by more than 5 % (the floor keeps
 sub-millimetre differences, tracking noise, from deciding a verdict; it is in the output).
-The oracle column shows what the modes deliver when recognition is perfect. Each run also
-reports its false engagements (:class:`~qp_bimanual.assist_metrics.EngagementMetrics`).
+The oracle column shows what the modes deliver when recognition is perfect; the *alone*
+column replays the file once more per action it contains, with oracle labels and only
+that action's mode enabled, so that a mode is judged on its own metric without the
+others' side effects (a hold still releasing when a seek begins). Each run also reports
+its false engagements (:class:`~qp_bimanual.assist_metrics.EngagementMetrics`).
+
+:func:`populations` groups the files by folder (one folder per operator population) and
+takes, per metric, the median over the population's files of each column: a mode *helps*
+a population when its alone median is below the unassisted one.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import statistics
 from collections.abc import Sequence
 
 from qp_bimanual.errors import ConfigError
@@ -36,6 +44,13 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("self_handover", "distance_mismatch_mm"),
     ("seeking", "tracking_error_mm"),
 )
+MODE_OF_METRIC = {  # the --assist mode whose own metric each family is
+    "fixed_offset": "fixed_offset",
+    "hand_fixed": "hold_still",
+    "self_handover": "self_handover",
+    "seeking": "seeking",
+}
+COLUMNS = ("unassisted", "lstm", "oracle", "alone")
 
 
 def _median(assist: dict | None, family: str, key: str) -> float:
@@ -56,20 +71,28 @@ def ablate_file(path: str, base: RunSpec | None = None) -> dict:
     trajectory = read_trajectory(path)
     if trajectory.labels is None:
         raise ConfigError(f"{path}: ablate needs a labelled recording (a 'label' column)")
-    runs = {}
-    for name, condition, classifier in RUNS:
-        spec = base.replace(condition=condition, classifier=classifier)
+
+    def replay(spec: RunSpec) -> dict:
         summary, _ = execute(spec, build_controller(spec), ReplaySource(trajectory))
-        runs[name] = {
+        return {
             "assist_metrics": summary.assist_metrics,
             "engagements": summary.engagements,
             "classification": summary.classification,
         }
+
+    runs = {
+        name: replay(base.replace(condition=condition, classifier=classifier))
+        for name, condition, classifier in RUNS
+    }
     metrics = {}
     for family, key in METRICS:
         values = {name: _median(run["assist_metrics"], family, key) for name, run in runs.items()}
         if math.isnan(values["unassisted"]):
             continue
+        alone = base.replace(
+            condition="assisted", classifier="oracle", assist=MODE_OF_METRIC[family]
+        )
+        values["alone"] = _median(replay(alone)["assist_metrics"], family, key)
         limit = (1.0 + TOLERANCE) * values["unassisted"] + FLOOR_MM
         metrics[f"{family}.{key}"] = {**values, "limit": limit, "ok": values["lstm"] <= limit}
     return {
@@ -81,19 +104,47 @@ def ablate_file(path: str, base: RunSpec | None = None) -> dict:
     }
 
 
-def run_ablation(paths: Sequence[str], base: RunSpec | None = None) -> dict:
-    """:func:`ablate_file` on every file; ``ok`` when every metric of every file passes."""
+def run_ablation(paths: Sequence[str], base: RunSpec | None = None, jobs: int = 1) -> dict:
+    """:func:`ablate_file` on every file (in ``jobs`` worker processes); ``ok`` when every
+    metric of every file passes."""
     from qp_bimanual.classifier.dataset import trajectory_files
+    from qp_bimanual.executors import Executor
 
     base = base if base is not None else RunSpec()
-    files = [ablate_file(str(p), base) for p in trajectory_files(paths)]
+    names = [str(p) for p in trajectory_files(paths)]
+    files = Executor("local", jobs).map(ablate_file, names, [base] * len(names))
     return {
         "tolerance": TOLERANCE,
         "floor_mm": FLOOR_MM,
         "run_spec": dataclasses.asdict(base),
         "files": files,
+        "populations": populations(files),
         "ok": all(f["ok"] for f in files),
     }
+
+
+def populations(files: Sequence[dict]) -> dict[str, dict[str, dict]]:
+    """Per folder (population) and metric: the median over its files of each column,
+    the number of files, and ``helps``: the mode alone (oracle labels) below
+    unassisted."""
+    grouped: dict[str, dict[str, dict[str, list[float]]]] = {}
+    for f in files:
+        folder = _short(f["file"]).rpartition("/")[0] or "."
+        for metric, m in f["metrics"].items():
+            columns = grouped.setdefault(folder, {}).setdefault(metric, {c: [] for c in COLUMNS})
+            for c in COLUMNS:
+                if math.isfinite(m.get(c, math.nan)):
+                    columns[c].append(m[c])
+    out: dict[str, dict[str, dict]] = {}
+    for folder, metrics in grouped.items():
+        for metric, columns in metrics.items():
+            med = {c: statistics.median(v) if v else math.nan for c, v in columns.items()}
+            out.setdefault(folder, {})[metric] = {
+                **med,
+                "files": len(columns["unassisted"]),
+                "helps": med["alone"] < med["unassisted"],
+            }
+    return out
 
 
 def _short(path: str) -> str:
@@ -105,8 +156,8 @@ def markdown(result: dict) -> str:
     """One row per file and metric: unassisted, LSTM-assisted, oracle medians [mm],
     verdict; then false engagements per file."""
     lines = [
-        "| file | metric | unassisted | LSTM-assisted | oracle | verdict |",
-        "|---|---|---|---|---|---|",
+        "| file | metric | unassisted | LSTM-assisted | oracle | mode alone (oracle) | verdict |",
+        "|---|---|---|---|---|---|---|",
     ]
     for f in result["files"]:
         name = _short(f["file"])
@@ -114,7 +165,17 @@ def markdown(result: dict) -> str:
             verdict = "ok" if m["ok"] else f"WORSE (limit {m['limit']:.2f})"
             lines.append(
                 f"| {name} | {metric} | {m['unassisted']:.2f} | {m['lstm']:.2f} | "
-                f"{m['oracle']:.2f} | {verdict} |"
+                f"{m['oracle']:.2f} | {m.get('alone', math.nan):.2f} | {verdict} |"
+            )
+    lines += ["", "| population | metric | files | unassisted | LSTM-assisted | oracle | "
+              "mode alone (oracle) | the mode alone |",
+              "|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for folder, metrics in result.get("populations", {}).items():
+        for metric, m in metrics.items():
+            lines.append(
+                f"| {folder} | {metric} | {m['files']} | {m['unassisted']:.2f} | "
+                f"{m['lstm']:.2f} | {m['oracle']:.2f} | {m['alone']:.2f} | "
+                f"{'helps' if m['helps'] else 'DOES NOT HELP'} |"
             )
     lines += ["", "| file | engagements | false | false / min | hand error when false [mm] |",
               "|---|---|---|---|---|"]  # fmt: skip

@@ -490,7 +490,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
         switch_margin=args.switch_margin,
         confidence_gate=args.confidence_gate,
     )
-    result = run_ablation(args.paths, base)
+    result = run_ablation(args.paths, base, args.jobs)
     _emit(args.json, json_text(result), markdown(result))
     return 0 if result["ok"] else 1
 
@@ -819,13 +819,17 @@ def build_parser() -> argparse.ArgumentParser:
 
     ablate = sub.add_parser(
         "ablate",
-        help="replay labelled files unassisted, LSTM-assisted and oracle-assisted; exit 1 "
-        "if LSTM assistance is worse than none by more than 5 %% on any metric",
+        help="replay labelled files unassisted, LSTM-assisted, oracle-assisted and with each "
+        "mode alone (oracle), with a per-folder (population) summary; exit 1 if LSTM "
+        "assistance is worse than none by more than 5 %% on any metric",
     )
     ablate.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
     ablate.add_argument("--robot", default="qpb-torso", help="bundled robot or .toml record")
     ablate.add_argument("--model", default=None, help="classifier model (default: shipped)")
     ablate.add_argument("--json", metavar="PATH", help="write the results as JSON ('-' = stdout)")
+    ablate.add_argument(
+        "--jobs", type=_JOBS, default=1, help="worker processes, one file each (default 1)"
+    )
     _add_switch_margin(ablate)
     _add_confidence_gate(ablate)
     ablate.set_defaults(func=cmd_ablate)

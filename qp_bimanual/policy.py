@@ -14,7 +14,7 @@ action             effect
 =================  =====================================================================
 fixed_offset       pose tasks fade out; :class:`FixedOffset` (relative pose + proxy) in
 *_hand_fixed       :class:`HoldStill` on the static hand's end effector
-self_handover      both hands decelerate (:class:`EndEffectorVelocity`, 1 → 2 over 1 s);
+self_handover      both hands decelerate (:class:`EndEffectorVelocity`, the paper's 1 → 2 over 1 s);
                    goals arbitrated by the CasADi NLP and blended by hand distance
 *_hand_seeking     the other hand's pose weights halve (:class:`SeekingPriority`)
 =================  =====================================================================
@@ -38,6 +38,15 @@ engagement of a dominant task (a hold on a hand that is in fact moving, a rigid 
 on hands that are not carrying) costs tracking error for as long as it lasts; a missed
 one costs only the assistance, the robot then mimics as unassisted. Given actions
 (oracle labels, scripted ``action=``) have p = 1.
+
+Keeping a carry (``fixed_offset_keep``): once engaged, the fixed-offset mode stays engaged,
+whatever the classifier says, while the operator's hands move relative to each other
+slower than 0.1 m/s and 0.5 rad/s (low-passed over 0.1 s, which removes tremor). A
+person miming a carry lets their hands drift apart slowly (a closed-loop operator: 6 cm
+in 2 s); letting go of the object, passing it over or working on it moves them apart
+fast. Without this rule a dip of the classifier's confidence between the legs of a carry
+released the mode for a fraction of a second and the object slipped (the trash bin,
+docs/study).
 """
 
 from __future__ import annotations
@@ -166,6 +175,11 @@ class AssistanceConfig:
         seeking_ratio: seeking-hand / other-hand pose weight (SPEC 6.4: 2)
         self_handover: the self-handover mode's settings.
         confidence: when a recognised action may engage its mode.
+        fixed_offset_keep: (speed [m/s], angular speed [rad/s]): an engaged
+            fixed-offset mode is kept, whatever the classifier says, while the operator's
+            hands move relative to each other slower than this (the relative-mapped
+            goals, robot units, low-passed over ``KEEP_FILTER_TIME``); letting go of an
+            object, passing it or working on it moves them apart faster. None: off.
     """
 
     enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
@@ -177,8 +191,18 @@ class AssistanceConfig:
     seeking_ratio: float = 2.0
     self_handover: SelfHandoverSettings = field(default_factory=SelfHandoverSettings)
     confidence: ConfidenceGate = field(default_factory=ConfidenceGate)
+    fixed_offset_keep: tuple[float, float] | None = (0.1, 0.5)  # [m/s], [rad/s]
 
     def __post_init__(self) -> None:
+        keep = self.fixed_offset_keep
+        if keep is not None and not (
+            len(keep) == 2 and all(isinstance(v, (int, float)) and v > 0.0 for v in keep)
+            and all(math.isfinite(v) for v in keep)
+        ):  # fmt: skip
+            raise ConfigError(
+                "AssistanceConfig.fixed_offset_keep must be None or (speed m/s, angular "
+                f"speed rad/s), both > 0 and finite, got {keep!r}"
+            )
         _check_nonnegative(
             self,
             (
@@ -196,12 +220,23 @@ class AssistanceConfig:
         SeekingPriority(Side.LEFT, self.seeking_ratio)  # validates the ratio
 
 
+def _relative_pose(T_world: np.ndarray) -> np.ndarray:
+    """T_right_left = T_world_right⁻¹ T_world_left (4, 4) of a (2, 4, 4) pose pair."""
+    R, p = T_world[Side.RIGHT, :3, :3], T_world[Side.RIGHT, :3, 3]
+    out = np.eye(4)
+    out[:3, :3] = R.T @ T_world[Side.LEFT, :3, :3]
+    out[:3, 3] = R.T @ (T_world[Side.LEFT, :3, 3] - p)
+    return out
+
+
 def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
     for name in names:
         value = getattr(obj, name)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise ConfigError(f"{type(obj).__name__}.{name} must be a number >= 0, got {value!r}")
 
+
+KEEP_FILTER_TIME = 0.1  # [s] low pass of the hands' relative speed (fixed_offset_keep)
 
 # Mode keys; the blend factors are kept per key.
 FIXED_OFFSET, SELF_HANDOVER = "fixed_offset", "self_handover"
@@ -309,6 +344,8 @@ class AssistancePolicy:
         self.blend: dict[str, float] = dict.fromkeys(MODE_KEYS, 0.0)  # smoothstep of it
         self.mode: str | None = None
         self._handover_time = 0.0  # [s] since the self-handover mode engaged
+        self._T_rel_goal_prev: np.ndarray | None = None  # right-to-left goal pose, last tick
+        self._relative_velocity = (np.zeros(3), np.zeros(3))  # low-passed [m/s], [rad/s]
         self._idle = True  # no mode engaged or fading: the task weights are mimicry's
 
     def mode_of(self, action: str) -> str | None:
@@ -321,10 +358,36 @@ class AssistancePolicy:
             raise ConfigError(f"unknown action {action!r}; known: {ACTION_LABELS}") from None
         return key if getattr(self.config.enabled, family) else None
 
+    def _hands_still_relative(self, T_world_goal: np.ndarray, dt: float) -> bool:
+        """Update the low-passed relative velocity of the goals (of the right-to-left pose:
+        linear [m/s] and angular [rad/s]) and say whether both are below
+        ``fixed_offset_keep``."""
+        keep = self.config.fixed_offset_keep
+        if keep is None or dt <= 0.0:
+            return False
+        T_rel, T_prev = _relative_pose(T_world_goal), self._T_rel_goal_prev
+        if not np.all(np.isfinite(T_rel)):
+            return False
+        self._T_rel_goal_prev = T_rel
+        if T_prev is None:
+            return True  # the first tick of the mode: no motion seen yet
+        velocity = (T_rel[:3, 3] - T_prev[:3, 3]) / dt
+        dR = T_prev[:3, :3].T @ T_rel[:3, :3]  # a tick's turn: its rotation vector ≈ vee(dR)
+        turn = 0.5 * np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / dt
+        # low-pass the velocity *vectors* (a low-passed speed would keep the tremor's mean)
+        a = min(1.0, dt / KEEP_FILTER_TIME)
+        v, w = self._relative_velocity
+        v += a * (velocity - v)
+        w += a * (turn - w)
+        self._relative_velocity = (v, w)
+        return float(np.linalg.norm(v)) < keep[0] and float(np.linalg.norm(w)) < keep[1]
+
     def _activate(self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray) -> None:
         """Latch what the newly engaged mode needs (zero error at activation)."""
         if mode == FIXED_OFFSET:
             self.fixed_offset.latch(T_world_goal, T_world_ee)
+            self._T_rel_goal_prev = None
+            self._relative_velocity = (np.zeros(3), np.zeros(3))
         elif mode == SELF_HANDOVER:
             self._handover_time = 0.0
             if self._ramp[SELF_HANDOVER] == 0.0:  # a fresh episode: warm start at the goals
@@ -358,6 +421,10 @@ class AssistancePolicy:
         gate = self.config.confidence
         if mode is not None and confidence < (gate.release if mode == self.mode else gate.engage):
             mode = None  # not sure enough: plain mimicry
+        if self.mode == FIXED_OFFSET and self._hands_still_relative(T_world_goal, dt):
+            # the object is still held in both hands: a dip of the classifier's confidence
+            # (between the legs of a carry) must not let it slip
+            mode = FIXED_OFFSET
         if mode is None and self._idle:  # plain mimicry, every mode fully off: targets only
             for side, pose in self.pose_tasks.items():
                 pose.T_world_target = T_world_goal[side]

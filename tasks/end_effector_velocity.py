@@ -15,13 +15,15 @@ class EndEffectorVelocity(Task):
     """Discourage end-effector motion: cost = w ‖Δp_ee‖², Δp_ee the end effector's
     translation over this tick (its Cartesian velocity times dt).
 
-    Against a pose task of weight w_p, a tick closes w_p / (w_p + w) of the position
-    error instead of all of it: the end effector decelerates. Used by the
-    self-handover mode (SPEC 6.3a: w ramps 1 → 2 over a second).
+    Against a pose task of position weight w_p, a tick closes w_p / (w_p + w) of the
+    position error instead of all of it: the end effector decelerates. ``weight`` is in
+    the units of :class:`EndEffectorPose`'s ``position_weight``, so that every backend
+    scales both alike. Used by the self-handover mode (SPEC 6.3a: the paper's 1 → 2
+    against its position weight of 50).
 
     Attributes:
         side: which arm.
-        weight: w  # [cost] / [m]²
+        weight: w  # [cost] / [m]², in pose-position-weight units
     """
 
     side: Side = Side.LEFT

@@ -3,7 +3,13 @@ operator's hands meet.
 
 (a) Both end effectors get an :class:`EndEffectorVelocity` term whose weight ramps
 linearly from ``velocity_weight_start`` to ``velocity_weight_end`` over ``ramp_time``
-after activation (paper: 1 → 2 over 1 s).
+after activation. The paper ramps RelaxedIK's end-effector velocity weight w_e 1 → 2
+over 1 s against a position weight of 50; the task library states weights in units of
+the pose task's position weight, so the same ratios are 0.02 → 0.04. (Taken literally as
+1 → 2 against a position weight of 1, the term made the robot's hands lag the
+operator's by tens of millimetres at the moment they touch: the median hand-distance
+mismatch at the handover grew from 46 to 54 mm on family-B operators, and 24 → 24 mm on
+family A, where the mode without it gives 46 and 17 mm.)
 
 (b) Goal arbitration: the relative goals g are replaced by
 
@@ -31,6 +37,8 @@ from qp_bimanual.tasks.handover_arbitration import (
     blend_goals,
 )
 
+PAPER_POSITION_WEIGHT = 50.0  # RelaxedIK's end-effector position weight, the paper's w_e unit
+
 
 @dataclass(frozen=True)
 class SelfHandoverSettings:
@@ -38,7 +46,8 @@ class SelfHandoverSettings:
 
     Attributes:
         velocity_weight_start / velocity_weight_end: EE-velocity weight at activation
-            and after ``ramp_time``  # [cost] / [m]²
+            and after ``ramp_time``, in units of the pose task's position weight
+            (paper: 1 → 2 against 50)  # [cost] / [m]²
         ramp_time: duration of the linear ramp [s]
         touch_distance: d_touch, operator hand distance when the palms touch [m]
             (~8 cm for trackers on the backs of the hands; calibrate per operator)
@@ -47,8 +56,8 @@ class SelfHandoverSettings:
         arbitration: the NLP's weights and solver settings
     """
 
-    velocity_weight_start: float = 1.0
-    velocity_weight_end: float = 2.0
+    velocity_weight_start: float = 1.0 / PAPER_POSITION_WEIGHT
+    velocity_weight_end: float = 2.0 / PAPER_POSITION_WEIGHT
     ramp_time: float = 1.0  # [s]
     touch_distance: float = 0.08  # [m]
     max_distance: float = 0.35  # [m]

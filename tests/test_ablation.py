@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from qp_bimanual.ablation import FLOOR_MM, TOLERANCE, ablate_file
+from qp_bimanual.ablation import FLOOR_MM, TOLERANCE, ablate_file, markdown, populations
 from qp_bimanual.assist_metrics import EngagementMetrics
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.input.trajectory_file import HandTrajectory, write_trajectory
@@ -55,7 +55,7 @@ def test_ablation_replays_unassisted_lstm_and_oracle(tmp_path) -> None:
     result = ablate_file(str(path), RunSpec(robot="qpb-torso"))
     assert result["metrics"], "a 20 s simulated operator exercises at least one mode"
     for m in result["metrics"].values():
-        assert set(m) >= {"unassisted", "lstm", "oracle", "limit", "ok"}
+        assert set(m) >= {"unassisted", "lstm", "oracle", "alone", "limit", "ok"}
         assert m["limit"] == pytest.approx((1 + TOLERANCE) * m["unassisted"] + FLOOR_MM)
         assert m["ok"] == (m["lstm"] <= m["limit"])
         assert not math.isnan(m["oracle"])
@@ -67,3 +67,22 @@ def test_ablation_replays_unassisted_lstm_and_oracle(tmp_path) -> None:
     )
     with pytest.raises(ConfigError, match="labelled recording"):
         ablate_file(str(unlabelled))
+
+
+def test_populations_take_the_median_over_each_folders_files() -> None:
+    """One row per folder and metric; a mode helps a population when its alone median is
+    below the unassisted one, whatever the other columns say."""
+
+    def f(path: str, unassisted: float, alone: float) -> dict:
+        m = {"unassisted": unassisted, "lstm": unassisted, "oracle": 9.0, "alone": alone,
+             "limit": 0.0, "ok": True}  # fmt: skip
+        return {"file": path, "metrics": {"seeking.tracking_error_mm": m}}
+
+    files = [f("x/B/a.csv", 10.0, 8.0), f("x/B/b.csv", 20.0, 30.0), f("x/B/c.csv", 30.0, 12.0),
+             f("x/C/a.csv", 5.0, 6.0)]  # fmt: skip
+    out = populations(files)
+    b, c = out["B"]["seeking.tracking_error_mm"], out["C"]["seeking.tracking_error_mm"]
+    assert (b["unassisted"], b["alone"], b["files"], b["helps"]) == (20.0, 12.0, 3, True)
+    assert (c["unassisted"], c["alone"], c["helps"]) == (5.0, 6.0, False)
+    text = markdown({"files": [], "populations": out})
+    assert "| B | seeking.tracking_error_mm | 3 |" in text and "DOES NOT HELP" in text

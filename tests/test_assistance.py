@@ -16,6 +16,9 @@ from tests.conftest import REST_HANDS, hand_frame
 DT = 0.01
 NOISE = 5e-5  # [m] tracker noise per sample (a good optical tracker)
 MODE_LABELS = [a for a in ACTION_LABELS if a != "null"]
+# the fixed-offset mode released by its label alone: _operator's slow independent hands
+# would otherwise keep it as a carry (tested on its own below)
+_NO_KEEP = ControllerConfig(assistance=AssistanceConfig(fixed_offset_keep=None))
 
 
 def _operator(k: int, rng: np.random.Generator) -> np.ndarray:
@@ -44,7 +47,7 @@ def test_switching_causes_no_joint_velocity_spike(default_robot, label, seed) ->
     """Entering and leaving every mode: velocities stay within limits, and the change of
     joint velocity at the switch tick is no larger than the largest in the 0.5 s before."""
     labels = ["null"] * 100 + [label] * 150 + ["null"] * 100
-    commands = _run(SharedController(default_robot, ControllerConfig()), labels, seed)
+    commands = _run(SharedController(default_robot, _NO_KEEP), labels, seed)
     dq = np.array([c.dq for c in commands])
     assert np.all(np.abs(dq) <= default_robot.v_max + 1e-9)
     change = np.abs(np.diff(dq, axis=0)).max(axis=1)  # change[k - 1]: from tick k-1 to k
@@ -58,7 +61,7 @@ def test_blend_reaches_one_after_the_switch_time(default_robot) -> None:
     """α is the smoothstep of a linear 0.3 s ramp: fully on 0.3 s after activation, fully
     off 0.3 s after deactivation; the engaged mode is reported per tick."""
     commands = _run(
-        SharedController(default_robot, ControllerConfig()), ["fixed_offset"] * 40 + ["null"] * 40
+        SharedController(default_robot, _NO_KEEP), ["fixed_offset"] * 40 + ["null"] * 40
     )
     blends = [c.diagnostics.mode_blend.get("fixed_offset", 0.0) for c in commands]
     r = DT / 0.3
@@ -94,14 +97,15 @@ def test_seeking_halves_the_other_hands_pose_weights(default_robot) -> None:
 
 
 def test_self_handover_velocity_weights_ramp_over_one_second(default_robot) -> None:
-    """Both EE-velocity weights reach 2 after 1 s of self-handover (after the 0.3 s blend)."""
+    """Both EE-velocity weights reach the paper's 2 (of its position weight 50) after 1 s
+    of self-handover (after the 0.3 s blend)."""
     controller = SharedController(default_robot, ControllerConfig())
     _run(controller, ["self_handover"] * 50)
     w_half = [controller.policy.velocity_tasks[s].weight for s in Side]
     _run(controller, ["self_handover"] * 80)
     w_full = [controller.policy.velocity_tasks[s].weight for s in Side]
-    assert w_half[0] == w_half[1] == pytest.approx(1.5, abs=0.02)
-    assert w_full == [2.0, 2.0]
+    assert w_half[0] == w_half[1] == pytest.approx(1.5 / 50.0, abs=0.02 / 50.0)
+    assert w_full == pytest.approx([2.0 / 50.0, 2.0 / 50.0])
 
 
 def test_failed_arbitration_falls_back_to_relative_goals(default_robot, monkeypatch) -> None:
@@ -170,7 +174,7 @@ def test_each_mode_meets_its_target(mode_results, mode) -> None:
 def test_inactive_mode_tasks_leave_the_solver(default_robot) -> None:
     """A mode's placo tasks exist only while it is engaged or fading: the solver's task
     count grows at activation and returns to the mimicry count once the mode is off."""
-    controller = SharedController(default_robot, ControllerConfig())
+    controller = SharedController(default_robot, _NO_KEEP)
     solver = controller.backend.solver
     _run(controller, ["null"] * 5)
     mimicry = solver.tasks_count()
@@ -180,3 +184,42 @@ def test_inactive_mode_tasks_leave_the_solver(default_robot) -> None:
     assert engaged > mimicry and solver.tasks_count() == mimicry
     _run(controller, ["fixed_offset"] * 40)  # re-created on the next use
     assert solver.tasks_count() == engaged
+
+
+def _carry_then_let_go(k: int, rng: np.random.Generator) -> np.ndarray:
+    """A mimed carry: both hands move 0.1 m forward together over ticks 0-100 while
+    drifting 2 cm apart (the mime's slow relative drift), then from tick 150 the hands
+    part at 0.3 m/s each (letting go of the object)."""
+    t = k * DT
+    s = min(t / 1.0, 1.0)
+    hands = REST_HANDS + np.array([[0.1 * s, 0.01 * s, 0.0], [0.1 * s, -0.01 * s, 0.0]])
+    part = max(0.0, t - 1.5) * 0.3
+    hands[0, 1] += part
+    hands[1, 1] -= part
+    return hands + rng.normal(0.0, NOISE, (2, 3))
+
+
+def test_a_carry_is_kept_while_the_hands_do_not_part(default_robot) -> None:
+    """The classifier drops the carry's label half-way (tick 60, hands still moving
+    together): the fixed-offset mode stays engaged until the hands part (tick 150), and
+    releases within 0.2 s of that; with the rule off it releases at the label."""
+
+    def modes(config: ControllerConfig) -> list[str | None]:
+        controller, rng = SharedController(default_robot, config), np.random.default_rng(3)
+        labels = ["fixed_offset"] * 60 + ["null"] * 140
+        return [
+            controller.step(
+                hand_frame(k * DT, _carry_then_let_go(k, rng)), action=label
+            ).diagnostics.mode
+            for k, label in enumerate(labels)
+        ]
+
+    kept = modes(ControllerConfig())
+    assert all(m == "fixed_offset" for m in kept[:150])
+    released = kept.index(None)
+    assert 150 < released <= 170, released
+    assert all(m is None for m in kept[released:])
+    plain = modes(_NO_KEEP)
+    assert plain[59] == "fixed_offset" and plain[60] is None
+    with pytest.raises(ConfigError, match="fixed_offset_keep"):
+        AssistanceConfig(fixed_offset_keep=(0.1, -1.0))

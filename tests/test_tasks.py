@@ -215,11 +215,12 @@ def test_seeking_priority_doubles_the_seeking_weight() -> None:
 
 
 def test_self_handover_velocity_weight_ramps_linearly() -> None:
-    """w_e goes 1 → 2 linearly over 1 s and stays at 2 (SPEC 6.3a)."""
+    """w_e goes 1 → 2 (the paper's, against its position weight of 50: 0.02 → 0.04 in
+    pose position-weight units) linearly over 1 s and stays there (SPEC 6.3a)."""
     s = SelfHandoverSettings()
-    assert s.velocity_weight(0.0) == 1.0
-    assert s.velocity_weight(0.5) == pytest.approx(1.5)
-    assert s.velocity_weight(1.0) == s.velocity_weight(7.0) == 2.0
+    assert s.velocity_weight(0.0) == pytest.approx(1.0 / 50.0)
+    assert s.velocity_weight(0.5) == pytest.approx(1.5 / 50.0)
+    assert s.velocity_weight(1.0) == s.velocity_weight(7.0) == pytest.approx(2.0 / 50.0)
     with pytest.raises(ConfigError, match="touch_distance"):
         SelfHandoverSettings(touch_distance=0.5, max_distance=0.3)
 

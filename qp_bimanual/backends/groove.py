@@ -21,8 +21,8 @@ EndEffectorPose (per arm)   ‖p − p_goal‖ (50 · w_p) and the rotation dist
                             per arm (1)
 HoldStill                   its arm's end-effector velocity weight 1 → 5 (paper), in
                             proportion to the task's weight over ``hold_reference``
-EndEffectorVelocity         the end-effector velocity weight max(1, w) (self-handover:
-                            1 → 2 over 1 s)
+EndEffectorVelocity         the end-effector velocity weight max(1, 50 · w) (w in pose
+                            position-weight units; self-handover: 1 → 2 over 1 s)
 FixedOffset                 χf1: each end effector at its proxy position (150 · α),
                             χf2: (‖p_l − p_r‖ − d_f) (1000 · α), χf3: each end
                             effector's orientation in the proxy frame (200 · α); a
@@ -454,8 +454,9 @@ class GrooveBackend:
                 P.set(values, f"{tag}_w_position", w.position * spec.position_weight)
                 P.set(values, f"{tag}_w_orientation", w.orientation * spec.orientation_weight)
             elif isinstance(spec, EndEffectorVelocity):
-                if spec.weight > 0.0:
-                    ee_velocity[spec.side] = max(ee_velocity[spec.side], spec.weight)
+                if spec.weight > 0.0:  # in pose position-weight units, as w_p is
+                    weight = w.position * spec.weight
+                    ee_velocity[spec.side] = max(ee_velocity[spec.side], weight)
             elif isinstance(spec, FixedOffset):
                 a = spec.blend
                 targets = spec.targets() if a > 0.0 else np.tile(np.eye(4), (2, 1, 1))
