@@ -96,3 +96,19 @@ def test_plot_study_refuses_a_study_with_an_empty_cell(tmp_path, capsys) -> None
     path.write_text(json.dumps(study))
     assert main(["plot-study", str(path), "--out", str(tmp_path)]) == 2
     assert "not a study's --json output" in capsys.readouterr().err
+
+
+def test_a_cell_without_modes_runs_once_and_is_what_the_oracle_would_do() -> None:
+    """All off: the oracle column reuses the LSTM's run, and that is exactly a real
+    oracle run's outcome (the action source cannot change what the robot does)."""
+    from qp_bimanual.scenarios.study import run_study
+
+    study = run_study("trash_bin", [1], ("lstm", "oracle"))
+    off = {c["classifier"]: c for c in study["cells"] if c["cell"] == "all off"}
+    shared = off["oracle"]["runs"][0]
+    assert shared["run_shared_with"] == "lstm"
+    real = run_one(RunSpec(assist="none", classifier="oracle", seed=1), "trash_bin")
+    for key in ("success", "score", "time_s", "metrics"):
+        assert shared[key] == real[key] == off["lstm"]["runs"][0][key], key
+    on = {c["classifier"]: c for c in study["cells"] if c["cell"] == "all on"}
+    assert "run_shared_with" not in on["oracle"]["runs"][0]  # modes engage: a run of its own

@@ -47,6 +47,8 @@ class PersonNoise:
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Position offsets (n, 2, 3) m and rotation vectors (n, 2, 3) rad at times ``t``."""
+        if t.shape == (1,):
+            return self._evaluate_one(float(t[0]))
         out = []
         for pair in ((0, 1), (2, 3)):
             acc = np.zeros((t.shape[0], 2, 3))
@@ -55,6 +57,20 @@ class PersonNoise:
                 for k in range(freq.shape[-1]):
                     arg = 2.0 * math.pi * freq[..., k] * t[:, None, None] + phase[..., k]
                     acc += amp[..., k] * np.sin(arg)
+            out.append(acc)
+        return out[0], out[1]
+
+    def _evaluate_one(self, t: float) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`evaluate` at one time (the closed-loop operator's every tick): each
+        term's sines in one call, summed in the same order, so the result is the same."""
+        out = []
+        for pair in ((0, 1), (2, 3)):
+            acc = np.zeros((1, 2, 3))
+            for i in pair:
+                freq, phase, amp = self._terms[i]
+                terms = amp * np.sin(2.0 * math.pi * freq * t + phase)
+                for k in range(freq.shape[-1]):
+                    acc += terms[..., k]
             out.append(acc)
         return out[0], out[1]
 

@@ -6,7 +6,10 @@
 * Study 1 (``breakfast``) has three: ``single-arm``, ``unassisted``, ``assisted``.
 
 Each run is exactly the ``run`` command's (one :class:`~qp_bimanual.runs.RunSpec`, the
-same code path, headless) with the cell's settings and the seed; the runs go to an
+same code path, headless) with the cell's settings and the seed. A cell in which no mode
+can engage (all off, single-arm, unassisted) is run once per seed, with the LSTM, and its
+oracle column is that run (``run_shared_with``: the robot does the same whatever
+recognises the actions; its oracle ``classification`` is left empty). The runs go to an
 :class:`~qp_bimanual.executors.Executor` (this process, local worker processes or a Ray
 cluster; the result is the same on each). The operators are simulated: the table is a
 simulated study, never a human-subject result.
@@ -76,16 +79,35 @@ def run_study(
     base = base if base is not None else RunSpec()
     cells = study_cells(scenario)
     plan = [(cell, clf) for cell in cells for clf in classifiers]
-    specs = [
-        cell.spec(base).replace(classifier=clf, seed=seed) for cell, clf in plan for seed in seeds
-    ]
+    specs = {
+        (cell.name, clf, seed): cell.spec(base).replace(classifier=clf, seed=seed)
+        for cell, clf in plan
+        for seed in seeds
+    }
+    # Where no mode can engage, the action source changes nothing the robot does: the
+    # oracle's run is the LSTM's run (tested), so it is run once.
+    shared = {
+        key: (key[0], "lstm", key[2])
+        for key, spec in specs.items()
+        if key[1] == "oracle" and "lstm" in classifiers and not _modes_possible(spec)
+    }
+    todo = [key for key in specs if key not in shared]
     executor = executor if executor is not None else Executor()
-    reports = executor.map(run_one, specs, [scenario] * len(specs))
+    reports = dict(
+        zip(todo, executor.map(run_one, [specs[k] for k in todo], [scenario] * len(todo)))
+    )
+    for key, source in shared.items():
+        reports[key] = {**reports[source], "classification": {}, "run_shared_with": "lstm"}
     out = []
-    for k, (cell, clf) in enumerate(plan):
-        runs = [_trim(r) for r in reports[k * len(seeds) : (k + 1) * len(seeds)]]
+    for cell, clf in plan:
+        runs = [_trim(reports[cell.name, clf, seed]) for seed in seeds]
         out.append({"cell": cell.name, "classifier": clf, "runs": runs, "summary": summarise(runs)})
     return {"scenario": scenario, "seeds": list(seeds), "simulated_operator": True, "cells": out}
+
+
+def _modes_possible(spec: RunSpec) -> bool:
+    """Whether an assistance mode can engage in a run of ``spec``."""
+    return spec.condition == "assisted" and spec.assist != "none"
 
 
 def _trim(report: dict) -> dict:
@@ -93,6 +115,8 @@ def _trim(report: dict) -> dict:
             "limit_violations", "velocity_violations", "qp_failures")  # fmt: skip
     trimmed = {k: report[k] for k in keys}
     trimmed["tick_us"] = report["timing"]["tick_us"]
+    if "run_shared_with" in report:
+        trimmed["run_shared_with"] = report["run_shared_with"]
     return trimmed
 
 
