@@ -4,6 +4,7 @@ runs; the HTML replay is written (a real meshcat server, no browser)."""
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from qp_bimanual.controller import SharedController
@@ -22,7 +23,11 @@ def test_mode_plate_proxy_and_handover_goals_follow_the_policy(tmp_path) -> None
     seen = []
     try:
         for k, action in enumerate(["null"] * 5 + ["fixed_offset"] * 40 + ["self_handover"] * 40):
-            command = controller.step(hand_frame(0.01 * k, REST_HANDS), 0.01 * k, action)
+            # for the handover the hands come together (0.2 m/s each), which also lets go
+            # of the carry (an engaged carry is kept while the hands do not part)
+            approach = 0.2 * 0.01 * max(0, k - 45)
+            hands = REST_HANDS + np.array([[0.0, -approach, 0.0], [0.0, approach, 0.0]])
+            command = controller.step(hand_frame(0.01 * k, hands), 0.01 * k, action)
             viewer.write(command)
             seen.append((viewer.shown_mode, dict(viewer.shown_overlays)))
             assert (command.T_world_proxy is not None) == viewer.shown_overlays["proxy"]
