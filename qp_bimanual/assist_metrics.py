@@ -8,9 +8,19 @@ label) is scored by what its action's mode is for, from the robot's end-effector
   value at the segment's first tick: position [mm] and rotation angle [deg];
 * ``hand_fixed``: drift of the held end effector (right for ``right_hand_fixed``) from
   its position at the segment's first tick [mm];
-* ``self_handover``: at the operator's closest approach in the segment,
-  |robot end-effector distance − operator hand distance (in robot units, × the motion
-  scale)| [mm]: how far the robot's hands are from meeting when the operator's do;
+* ``self_handover``: at the operator's closest approach in the segment, how far the
+  robot's hands are from meeting when the operator's do [mm]:
+
+      |d_robot − max(d_operator, d_contact)|,   d_contact = d_robot − s
+
+  with d_robot the end-effector distance, d_operator the operator's hand distance in
+  robot units (× the motion scale) and s the hands' *slack*, how much closer they may
+  come before they reach the self-collision margin. Where the
+  operator's hands come closer than the robot's can (a person's touch is 0–6 cm
+  between the trackers; two robot hands stop at their geometry plus the margin), the
+  robot meets them by touching: the metric is then its remaining slack, not the
+  unreachable rest. ``distance_mismatch_raw_mm`` is |d_robot − d_operator| (what
+  the metric is without a collision model, s = ∞);
 * ``seeking``: distance of the seeking end effector from its mapped hand [mm].
 
 Each metric is summarised as ``{"median", "max"}`` over its ticks (over segments for
@@ -38,19 +48,29 @@ def _summary(values: list[float]) -> dict[str, float]:
 
 
 class AssistMetrics:
-    """Accumulates the metrics tick by tick (:meth:`add`); :meth:`result` summarises."""
+    """Accumulates the metrics tick by tick (:meth:`add`); :meth:`result` summarises.
 
-    def __init__(self, motion_scale: float) -> None:
+    Args:
+        motion_scale: the retargeting's motion scale [-].
+        hand_slack: returns the hands' slack s [m] at the tick just added (e.g.
+            :meth:`~qp_bimanual.controller.SharedController.hand_slack`); called only at
+            an operator's closer approach in a self-handover. None: s = ∞.
+    """
+
+    def __init__(self, motion_scale: float, hand_slack: Callable[[], float] | None = None) -> None:
         self.scale = motion_scale
+        self._hand_slack = hand_slack
         self._label: str | None = None
         self._start: np.ndarray | None = None  # segment reference (relative pose or point)
-        self._closest: tuple[float, float] | None = None  # operator, robot distance [m]
+        # at the closest approach so far: operator, robot and contact distance [m]
+        self._closest: tuple[float, float, float] | None = None
         self._segments = {"fixed_offset": 0, "hand_fixed": 0, "self_handover": 0, "seeking": 0}
         self._values: dict[str, list[float]] = {
             "relative_position_deviation_mm": [],
             "relative_orientation_deviation_deg": [],
             "held_ee_drift_mm": [],
             "distance_mismatch_mm": [],
+            "distance_mismatch_raw_mm": [],
             "tracking_error_mm": [],
         }
 
@@ -87,7 +107,8 @@ class AssistMetrics:
             operator = self.scale * float(np.linalg.norm(hand_position[0] - hand_position[1]))
             if self._closest is None or operator < self._closest[0]:
                 robot = float(np.linalg.norm(T_world_ee[0, :3, 3] - T_world_ee[1, :3, 3]))
-                self._closest = (operator, robot)
+                slack = self._hand_slack() if self._hand_slack is not None else math.inf
+                self._closest = (operator, robot, robot - slack)
         elif label in _SEEKING and T_world_hand is not None:
             side = _SEEKING[label]
             target = T_world_hand[side, :3, 3]
@@ -110,8 +131,9 @@ class AssistMetrics:
 
     def _close_segment(self) -> None:
         if self._label == "self_handover" and self._closest is not None:
-            operator, robot = self._closest
-            self._values["distance_mismatch_mm"].append(1e3 * abs(robot - operator))
+            operator, robot, contact = self._closest
+            self._values["distance_mismatch_mm"].append(1e3 * abs(robot - max(operator, contact)))
+            self._values["distance_mismatch_raw_mm"].append(1e3 * abs(robot - operator))
             self._closest = None
 
     def result(self) -> dict[str, dict] | None:
@@ -137,6 +159,7 @@ class AssistMetrics:
             out["self_handover"] = {
                 "segments": n["self_handover"],
                 "distance_mismatch_mm": _summary(v["distance_mismatch_mm"]),
+                "distance_mismatch_raw_mm": _summary(v["distance_mismatch_raw_mm"]),
             }
         if n["seeking"]:
             out["seeking"] = {

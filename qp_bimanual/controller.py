@@ -228,6 +228,11 @@ class SharedController:
         self._ee_frame_ids = tuple(
             robot.wrapper.model.getFrameId(robot.ee_frame(side)) for side in SIDES
         )
+        self._hand_pairs = (
+            self.clearance.pairs_between(*self._ee_frame_ids)
+            if self.clearance is not None
+            else np.zeros(0, dtype=np.int64)
+        )
         self.stats = LoopStats()
         self.reset()
 
@@ -269,6 +274,16 @@ class SharedController:
     def disengage(self, sides: tuple[Side, ...] = SIDES) -> None:
         """Clutch out: the goals of ``sides`` freeze."""
         self.retargeter.disengage(sides)
+
+    def hand_slack(self) -> float:
+        """How much closer the two hands may come at the current configuration before
+        they reach the self-collision margin [m] (min over the pairs between the end
+        effectors' bodies of distance − margin); ``inf`` without such pairs."""
+        if self.clearance is None or not len(self._hand_pairs):
+            return math.inf
+        self.clearance.update(self.q)  # free when the last command was measured
+        gap = float(self.clearance.distances[self._hand_pairs].min())
+        return gap - self.self_collision.margin
 
     def _ee_poses(self) -> np.ndarray:
         """(2, 4, 4) end-effector poses of the model's current configuration (from the

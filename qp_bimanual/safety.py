@@ -289,6 +289,20 @@ class ClearanceMonitor:
         )
         return grad, None if step is None else sliding
 
+    def pairs_between(self, frame_a: int, frame_b: int) -> np.ndarray:
+        """Indices of the checked pairs between the bodies that carry model frames
+        ``frame_a`` and ``frame_b`` (for the two end effectors: between the hands)."""
+        model, geometries = self._model, self._collision.geometryObjects
+        bodies = {int(model.frames[f].parentJoint) for f in (frame_a, frame_b)}
+        return np.array(
+            [
+                i
+                for i, (a, b) in enumerate(self._pairs)
+                if {int(geometries[a].parentJoint), int(geometries[b].parentJoint)} == bodies
+            ],
+            dtype=np.int64,
+        )
+
     @property
     def supports(self) -> tuple[np.ndarray, np.ndarray]:
         """S_a, S_b (P, n) 0/1: which controlled joints move each pair's first and

@@ -181,7 +181,7 @@ def run_session(
     stage: dict[str, list[float]] = {k: [] for k in TIMED_STAGES}
     mode_ticks: dict[str, int] = {}
     labelled_ticks = agreeing_ticks = 0
-    assist = AssistMetrics(controller.retargeter.scale)
+    assist = AssistMetrics(controller.retargeter.scale, controller.hand_slack)
     engagements = EngagementMetrics(controller.policy.mode_of, dt)
     iterator = range(n_ticks)
     if progress:

@@ -58,6 +58,31 @@ def test_metrics_on_hand_made_poses() -> None:
     assert AssistMetrics(1.0).result() is None
 
 
+def test_a_robot_touching_where_the_operator_comes_closer_meets_its_hands() -> None:
+    """With the hands' slack s: |d_robot − max(d_operator, d_robot − s)| at the closest
+    approach: the rest of the slack where the operator's hands come closer than the robot
+    can, the plain mismatch where they do not; the raw mismatch beside it."""
+    slack = iter([0.05, 0.01, 0.2, 0.2])
+    m = AssistMetrics(motion_scale=1.0, hand_slack=lambda: next(slack))
+    nan = np.full((2, 4, 4), np.nan)
+
+    def tick(label: str, operator_gap: float, ee_gap: float) -> None:
+        op = np.array([[0.0, operator_gap / 2, 0.0], [0.0, -operator_gap / 2, 0.0]])
+        m.add(label, _poses((0, ee_gap / 2, 1), (0, -ee_gap / 2, 1)), nan, op, True)
+
+    tick("self_handover", 0.10, 0.20)
+    tick("self_handover", 0.03, 0.10)  # the robot can close 10 mm more; the operator 70
+    tick("null", 0.3, 0.3)
+    tick("self_handover", 0.15, 0.20)  # slack 0.2: the operator's 150 mm is reachable
+    tick("self_handover", 0.12, 0.21)
+    out = m.result()["self_handover"]
+    assert out["segments"] == 2
+    assert out["distance_mismatch_mm"]["max"] == pytest.approx(90.0)
+    assert out["distance_mismatch_mm"]["median"] == pytest.approx(50.0)  # (10 + 90) / 2
+    assert out["distance_mismatch_raw_mm"]["max"] == pytest.approx(90.0)
+    assert out["distance_mismatch_raw_mm"]["median"] == pytest.approx(80.0)  # (70 + 90) / 2
+
+
 @pytest.fixture(scope="module")
 def runs():
     """The demo's 20 s (a carry, a held hand, a handover, reaches) with oracle labels,

@@ -153,3 +153,18 @@ def test_one_handed_bowl_spills_when_tilted(breakfast: Breakfast) -> None:
     breakfast.write(EETick(0.1, FAR, rim))
     assert breakfast.why["move_bowl"].startswith("spilled: tilted 17 deg")
     assert "move_bowl" not in breakfast.done
+
+
+def test_only_the_racks_top_plate_can_be_taken(breakfast: Breakfast) -> None:
+    """The right gripper closing at a lower plate's rim takes the top plate when that is
+    within GRIP_TOL (the second plate's rim, a pitch below) and nothing when it is not
+    (the third's, two pitches below): a gripper cannot close on a plate under another."""
+    grip = {k: breakfast._grip_point(breakfast.items[f"plate_{k}"], Side.RIGHT) for k in (1, 2, 3)}
+    assert grip[1][2] > grip[2][2] > grip[3][2]  # plate 1 lies on plate 2, on plate 3
+    breakfast.write(EETick(0.0, FAR, grip[3], grip=(0.0, 1.0)))
+    assert not any(breakfast.items[f"plate_{k}"].holders for k in (1, 2, 3))
+    assert breakfast.why["plate_1"].startswith("right grip missed plate_1 by 32 mm")
+    breakfast.write(EETick(0.1, FAR, grip[3], grip=(0.0, 0.0)))
+    breakfast.write(EETick(0.2, FAR, grip[2], grip=(0.0, 1.0)))
+    assert breakfast.items["plate_1"].holders == {Side.RIGHT}
+    assert not breakfast.items["plate_2"].holders

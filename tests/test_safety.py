@@ -229,9 +229,18 @@ def test_distance_jacobians_match_finite_differences(default_robot) -> None:
 
 def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
     """The controller's minimum clearance equals an independent exact measurement of the
-    commands it emitted, and stays above margin − tolerance on a close carry."""
+    commands it emitted, and stays above margin − tolerance on a close carry; its hand
+    slack is the hands' distance less the margin."""
     controller = SharedController(default_robot, ControllerConfig())
     exact = ClearanceMonitor(default_robot)
+    collision = default_robot.wrapper.collision_model
+    between_hands = [
+        i for i, p in enumerate(collision.collisionPairs)
+        if {collision.geometryObjects[g].name for g in (p.first, p.second)}
+        == {"left_hand_0", "right_hand_0"}
+    ]  # fmt: skip
+    assert list(controller._hand_pairs) == between_hands
+    margin = controller.self_collision.margin
     lowest = math.inf
     for k in range(300):
         squeeze = REST_HANDS.copy()
@@ -239,8 +248,11 @@ def test_controller_reports_the_exact_clearance_it_emits(default_robot) -> None:
         squeeze[Side.LEFT, 1] = gap
         squeeze[Side.RIGHT, 1] = -gap
         command = controller.step(hand_frame(k * DT, squeeze))
-        lowest = min(lowest, exact.clearance_at(command.q))
-    margin = controller.self_collision.margin
+        distances = exact.distances_at(command.q)
+        lowest = min(lowest, float(distances.min()))
+        assert controller.hand_slack() == pytest.approx(
+            float(distances[between_hands].min()) - margin, abs=1e-9
+        )
     assert lowest >= margin - CLEARANCE_TOLERANCE
     assert controller.stats.min_clearance == pytest.approx(lowest, abs=1e-9)
     assert controller.stats.clearance_violations == 0

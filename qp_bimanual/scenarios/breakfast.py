@@ -67,7 +67,8 @@ commands, ``Command.grip``):
   the target, otherwise it falls.
 * **Bowl, one hand**: gripped by the rim, a full bowl spills if it tilts more than
   SPILL_TILT during the carry; the same placement rule.
-* **Plate**: the left gripper closing while the right holds a plate with the end
+* **Plate**: the right gripper takes the rack's top plate (a plate under another cannot
+  be gripped); the left gripper closing while the right holds a plate with the end
   effectors within PASS_DISTANCE takes it (as in ``plates``); it is set when the gripper
   of the hand holding it alone opens within SET_TOL of its setting point, and falls
   otherwise.
@@ -623,6 +624,10 @@ class Breakfast(Scenario):
                     )
                     return
         free = [(n, i) for n, i in self.items.items() if not i.holders and not i.gone]
+        stacked = [i.box.centre[2] for n, i in free if n.startswith("plate")]
+        # only the rack's top plate can be taken: a gripper cannot close on one under it
+        free = [(n, i) for n, i in free
+                if not n.startswith("plate") or i.box.centre[2] >= max(stacked)]  # fmt: skip
         if not free:
             return
 
