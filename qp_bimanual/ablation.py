@@ -13,12 +13,16 @@ sub-millimetre differences, tracking noise, from deciding a verdict; it is in th
 The oracle column shows what the modes deliver when recognition is perfect; the *alone*
 column replays the file once more per action it contains, with oracle labels and only
 that action's mode enabled, so that a mode is judged on its own metric without the
-others' side effects (a hold still releasing when a seek begins). Each run also reports
+others' side effects (a hold still releasing when a seek begins). The self-handover
+mismatch is compared twice from the same runs: as the metric counts it (the robot's
+hands met once they touch) and raw (including the distance the robot's hands cannot
+close where the operator's come closer than they can). Each run also reports
 its false engagements (:class:`~qp_bimanual.assist_metrics.EngagementMetrics`).
 
 :func:`populations` groups the files by folder (one folder per operator population) and
 takes, per metric, the median over the population's files of each column: a mode *helps*
-a population when its alone median is below the unassisted one.
+a population when its alone median is below the unassisted one by more than ``FLOOR_MM``,
+*ties* within it, and *does not help* when it is above it by more.
 """
 
 from __future__ import annotations
@@ -42,6 +46,7 @@ METRICS: tuple[tuple[str, str], ...] = (
     ("fixed_offset", "relative_position_deviation_mm"),
     ("hand_fixed", "held_ee_drift_mm"),
     ("self_handover", "distance_mismatch_mm"),
+    ("self_handover", "distance_mismatch_raw_mm"),
     ("seeking", "tracking_error_mm"),
 )
 MODE_OF_METRIC = {  # the --assist mode whose own metric each family is
@@ -85,14 +90,17 @@ def ablate_file(path: str, base: RunSpec | None = None) -> dict:
         for name, condition, classifier in RUNS
     }
     metrics = {}
+    alone_runs: dict[str, dict] = {}  # per family: its metrics share one replay
     for family, key in METRICS:
         values = {name: _median(run["assist_metrics"], family, key) for name, run in runs.items()}
         if math.isnan(values["unassisted"]):
             continue
-        alone = base.replace(
-            condition="assisted", classifier="oracle", assist=MODE_OF_METRIC[family]
-        )
-        values["alone"] = _median(replay(alone)["assist_metrics"], family, key)
+        if family not in alone_runs:
+            alone = base.replace(
+                condition="assisted", classifier="oracle", assist=MODE_OF_METRIC[family]
+            )
+            alone_runs[family] = replay(alone)
+        values["alone"] = _median(alone_runs[family]["assist_metrics"], family, key)
         limit = (1.0 + TOLERANCE) * values["unassisted"] + FLOOR_MM
         metrics[f"{family}.{key}"] = {**values, "limit": limit, "ok": values["lstm"] <= limit}
     return {
@@ -125,8 +133,8 @@ def run_ablation(paths: Sequence[str], base: RunSpec | None = None, jobs: int = 
 
 def populations(files: Sequence[dict]) -> dict[str, dict[str, dict]]:
     """Per folder (population) and metric: the median over its files of each column,
-    the number of files, and ``helps``: the mode alone (oracle labels) below
-    unassisted."""
+    the number of files, ``helps`` (the mode alone, oracle labels, below unassisted) and
+    the ``verdict``: ``helps``, ``tie`` (within ``FLOOR_MM``) or ``does not help``."""
     grouped: dict[str, dict[str, dict[str, list[float]]]] = {}
     for f in files:
         folder = _short(f["file"]).rpartition("/")[0] or "."
@@ -139,10 +147,14 @@ def populations(files: Sequence[dict]) -> dict[str, dict[str, dict]]:
     for folder, metrics in grouped.items():
         for metric, columns in metrics.items():
             med = {c: statistics.median(v) if v else math.nan for c, v in columns.items()}
+            change = med["alone"] - med["unassisted"]
             out.setdefault(folder, {})[metric] = {
                 **med,
                 "files": len(columns["unassisted"]),
-                "helps": med["alone"] < med["unassisted"],
+                "helps": change < 0.0,
+                "verdict": "tie"
+                if abs(change) <= FLOOR_MM
+                else ("helps" if change < 0.0 else "does not help"),
             }
     return out
 
@@ -175,7 +187,7 @@ def markdown(result: dict) -> str:
             lines.append(
                 f"| {folder} | {metric} | {m['files']} | {m['unassisted']:.2f} | "
                 f"{m['lstm']:.2f} | {m['oracle']:.2f} | {m['alone']:.2f} | "
-                f"{'helps' if m['helps'] else 'DOES NOT HELP'} |"
+                f"{m['verdict'] if m['verdict'] != 'does not help' else 'DOES NOT HELP'} |"
             )
     lines += ["", "| file | engagements | false | false / min | hand error when false [mm] |",
               "|---|---|---|---|---|"]  # fmt: skip

@@ -71,7 +71,8 @@ def test_ablation_replays_unassisted_lstm_and_oracle(tmp_path) -> None:
 
 def test_populations_take_the_median_over_each_folders_files() -> None:
     """One row per folder and metric; a mode helps a population when its alone median is
-    below the unassisted one, whatever the other columns say."""
+    below the unassisted one by more than FLOOR_MM, whatever the other columns say, and
+    ties within it."""
 
     def f(path: str, unassisted: float, alone: float) -> dict:
         m = {"unassisted": unassisted, "lstm": unassisted, "oracle": 9.0, "alone": alone,
@@ -79,10 +80,13 @@ def test_populations_take_the_median_over_each_folders_files() -> None:
         return {"file": path, "metrics": {"seeking.tracking_error_mm": m}}
 
     files = [f("x/B/a.csv", 10.0, 8.0), f("x/B/b.csv", 20.0, 30.0), f("x/B/c.csv", 30.0, 12.0),
-             f("x/C/a.csv", 5.0, 6.0)]  # fmt: skip
+             f("x/C/a.csv", 5.0, 6.0), f("x/D/a.csv", 5.0, 5.0 + 0.5 * FLOOR_MM)]  # fmt: skip
     out = populations(files)
     b, c = out["B"]["seeking.tracking_error_mm"], out["C"]["seeking.tracking_error_mm"]
+    d = out["D"]["seeking.tracking_error_mm"]
     assert (b["unassisted"], b["alone"], b["files"], b["helps"]) == (20.0, 12.0, 3, True)
     assert (c["unassisted"], c["alone"], c["helps"]) == (5.0, 6.0, False)
+    assert (b["verdict"], c["verdict"], d["verdict"]) == ("helps", "does not help", "tie")
     text = markdown({"files": [], "populations": out})
     assert "| B | seeking.tracking_error_mm | 3 |" in text and "DOES NOT HELP" in text
+    assert "| tie |" in text

@@ -7,9 +7,9 @@ set -euo pipefail
 work=${1:-/tmp/populations}
 jobs=${2:-2}
 mkdir -p "$work" && cd "$work"
-qp-bimanual generate-data --family a --operators 4 --minutes 2 --seed 911 --noise-scale 2 3 --out A_tremor > /dev/null
-qp-bimanual generate-data --family b --operators 4 --minutes 2 --seed 912 --out B > /dev/null
-qp-bimanual generate-data --family c --operators 4 --minutes 2 --seed 913 --out C > /dev/null
+qp-bimanual generate-data --family a --operators 8 --minutes 2 --seed 911 --noise-scale 2 3 --out A_tremor > /dev/null
+qp-bimanual generate-data --family b --operators 8 --minutes 2 --seed 912 --out B > /dev/null
+qp-bimanual generate-data --family c --operators 8 --minutes 2 --seed 913 --out C > /dev/null
 mkdir -p CL  # the closed-loop operator's own recordings (oracle labels, assisted)
 for n in trash_bin open_bottle plates cups breakfast; do
   qp-bimanual run $n --headless --classifier oracle --seed 7 --log CL/${n}_7.csv > /dev/null
