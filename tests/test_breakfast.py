@@ -168,3 +168,13 @@ def test_only_the_racks_top_plate_can_be_taken(breakfast: Breakfast) -> None:
     breakfast.write(EETick(0.2, FAR, grip[2], grip=(0.0, 1.0)))
     assert breakfast.items["plate_1"].holders == {Side.RIGHT}
     assert not breakfast.items["plate_2"].holders
+
+
+def test_a_plate_off_the_rack_does_not_cover_the_stack(breakfast: Breakfast) -> None:
+    """A plate lying higher elsewhere (not gone) leaves the rack's top plate grippable."""
+    plate_1 = breakfast.items["plate_1"]
+    plate_1.box.T_world_box = plate_1.box.T_world_box.copy()
+    plate_1.box.T_world_box[:3, 3] = [0.44, 0.46, 1.2]  # off the rack, above its stack
+    grip = breakfast._grip_point(breakfast.items["plate_2"], Side.RIGHT)
+    breakfast.write(EETick(0.0, FAR, grip, grip=(0.0, 1.0)))
+    assert breakfast.items["plate_2"].holders == {Side.RIGHT}

@@ -624,10 +624,10 @@ class Breakfast(Scenario):
                     )
                     return
         free = [(n, i) for n, i in self.items.items() if not i.holders and not i.gone]
-        stacked = [i.box.centre[2] for n, i in free if n.startswith("plate")]
         # only the rack's top plate can be taken: a gripper cannot close on one under it
-        free = [(n, i) for n, i in free
-                if not n.startswith("plate") or i.box.centre[2] >= max(stacked)]  # fmt: skip
+        racked = [i for n, i in free if n.startswith("plate") and _in_rack(i)]
+        top = max((i.box.centre[2] for i in racked), default=math.inf)
+        free = [(n, i) for n, i in free if not (_in_rack(i) and i.box.centre[2] < top)]
         if not free:
             return
 
@@ -856,6 +856,13 @@ class Breakfast(Scenario):
                 ),
             },
         )
+
+
+def _in_rack(item: _Item) -> bool:
+    """Whether ``item`` is a plate standing in the rack's stack."""
+    return item.box.name.startswith("plate") and bool(
+        np.all(np.abs(item.box.centre[:2] - np.array(RACK)) <= 0.5 * PLATE_SIZE[0])
+    )
 
 
 def _cup_name(side: Side) -> str:
