@@ -133,8 +133,9 @@ def run_ablation(paths: Sequence[str], base: RunSpec | None = None, jobs: int = 
 
 def populations(files: Sequence[dict]) -> dict[str, dict[str, dict]]:
     """Per folder (population) and metric: the median over its files of each column,
-    the number of files, ``helps`` (the mode alone, oracle labels, below unassisted) and
-    the ``verdict``: ``helps``, ``tie`` (within ``FLOOR_MM``) or ``does not help``."""
+    the number of files and the ``verdict`` of the mode alone (oracle labels) against
+    unassisted: ``helps`` (lower by more than ``FLOOR_MM``; also the boolean ``helps``),
+    ``tie`` (within it) or ``DOES NOT HELP``."""
     grouped: dict[str, dict[str, dict[str, list[float]]]] = {}
     for f in files:
         folder = _short(f["file"]).rpartition("/")[0] or "."
@@ -148,13 +149,14 @@ def populations(files: Sequence[dict]) -> dict[str, dict[str, dict]]:
         for metric, columns in metrics.items():
             med = {c: statistics.median(v) if v else math.nan for c, v in columns.items()}
             change = med["alone"] - med["unassisted"]
+            verdict = "helps" if change < 0 else "DOES NOT HELP"
+            if abs(change) <= FLOOR_MM:
+                verdict = "tie"
             out.setdefault(folder, {})[metric] = {
                 **med,
                 "files": len(columns["unassisted"]),
-                "helps": change < 0.0,
-                "verdict": "tie"
-                if abs(change) <= FLOOR_MM
-                else ("helps" if change < 0.0 else "does not help"),
+                "helps": verdict == "helps",
+                "verdict": verdict,
             }
     return out
 
@@ -187,7 +189,7 @@ def markdown(result: dict) -> str:
             lines.append(
                 f"| {folder} | {metric} | {m['files']} | {m['unassisted']:.2f} | "
                 f"{m['lstm']:.2f} | {m['oracle']:.2f} | {m['alone']:.2f} | "
-                f"{m['verdict'] if m['verdict'] != 'does not help' else 'DOES NOT HELP'} |"
+                f"{m['verdict']} |"
             )
     lines += ["", "| file | engagements | false | false / min | hand error when false [mm] |",
               "|---|---|---|---|---|"]  # fmt: skip

@@ -15,11 +15,11 @@ label) is scored by what its action's mode is for, from the robot's end-effector
 
   with d_robot the end-effector distance, d_operator the operator's hand distance in
   robot units (× the motion scale) and s the hands' *slack*, how much closer they may
-  come before they reach the self-collision margin. Where the
-  operator's hands come closer than the robot's can (a person's touch is 0–6 cm
-  between the trackers; two robot hands stop at their geometry plus the margin), the
-  robot meets them by touching: the metric is then its remaining slack, not the
-  unreachable rest. ``distance_mismatch_raw_mm`` is |d_robot − d_operator| (what
+  come before they reach the self-collision margin. Where the operator's hands come
+  closer than the robot's can (a person's touch is 0–6 cm between the trackers; two
+  robot hands stop at their geometry plus the margin), the robot meets them by
+  touching: the metric is then its remaining slack, not the unreachable rest.
+  ``distance_mismatch_raw_mm`` is |d_robot − d_operator| (what
   the metric is without a collision model, s = ∞);
 * ``seeking``: distance of the seeking end effector from its mapped hand [mm].
 

@@ -86,7 +86,7 @@ def test_populations_take_the_median_over_each_folders_files() -> None:
     d = out["D"]["seeking.tracking_error_mm"]
     assert (b["unassisted"], b["alone"], b["files"], b["helps"]) == (20.0, 12.0, 3, True)
     assert (c["unassisted"], c["alone"], c["helps"]) == (5.0, 6.0, False)
-    assert (b["verdict"], c["verdict"], d["verdict"]) == ("helps", "does not help", "tie")
+    assert (b["verdict"], c["verdict"], d["verdict"]) == ("helps", "DOES NOT HELP", "tie")
     text = markdown({"files": [], "populations": out})
     assert "| B | seeking.tracking_error_mm | 3 |" in text and "DOES NOT HELP" in text
     assert "| tie |" in text

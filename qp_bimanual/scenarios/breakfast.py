@@ -625,7 +625,7 @@ class Breakfast(Scenario):
                     return
         free = [(n, i) for n, i in self.items.items() if not i.holders and not i.gone]
         # only the rack's top plate can be taken: a gripper cannot close on one under it
-        racked = [i for n, i in free if n.startswith("plate") and _in_rack(i)]
+        racked = [i for _, i in free if _in_rack(i)]
         top = max((i.box.centre[2] for i in racked), default=math.inf)
         free = [(n, i) for n, i in free if not (_in_rack(i) and i.box.centre[2] < top)]
         if not free:
