@@ -48,6 +48,7 @@ MAX_SCALE = 100.0  # [-] motion scale
 MAX_DISTANCE_M = 1.0  # [m] collision margin and trigger
 MAX_EPOCHS = 100_000
 MAX_AUGMENT = 100  # augmented copies per recording
+MAX_DATA_WEIGHT = 100  # times a weighted recording is drawn per training epoch
 MAX_BENCH_TICKS = 1_000_000
 
 
@@ -101,6 +102,30 @@ def _integer(lo: int, hi: int) -> Callable[[str], int]:
 
     parse.__name__ = "integer"
     return parse
+
+
+def _data_weight(text: str) -> tuple[str, int]:
+    """argparse ``type=``: ``PATH=N``, a --data entry and its integer weight in [1, 100]."""
+    path, sep, weight = text.rpartition("=")
+    if not sep or not path:
+        raise argparse.ArgumentTypeError(f"expected PATH=N, got {text!r}")
+    return path, _integer(1, MAX_DATA_WEIGHT)(weight)
+
+
+def _data_weights(weights: Sequence[tuple[str, int]], data: Sequence[str]) -> dict[str, int]:
+    """Each recording's weight (file path → N) from ``--weight PATH=N``; PATH must be
+    one of the ``--data`` entries."""
+    from qp_bimanual.classifier.dataset import files_with_operators
+
+    out: dict[str, int] = {}
+    for path, weight in weights:
+        if path not in data:
+            raise ConfigError(
+                f"--weight {path}={weight}: {path!r} is not one of the --data entries {list(data)}"
+            )
+        for file, _ in files_with_operators([path]):
+            out[str(file)] = weight
+    return out
 
 
 _SEED = _integer(0, MAX_SEED)
@@ -589,8 +614,18 @@ def cmd_train(args: argparse.Namespace) -> int:
     from qp_bimanual.features import FeatureConfig
     from qp_bimanual.input.trajectory_file import read_trajectory
 
-    feature_config = FeatureConfig(args.dominant, feature_set=args.features)
+    initial = None
+    if args.init is not None:
+        from qp_bimanual.classifier.checkpoint import load_checkpoint
+
+        initial = load_checkpoint(args.init)
+        feature_config = initial.feature_config
+        rate_hz = initial.rate_hz
+    else:
+        feature_config = FeatureConfig(args.dominant, feature_set=args.features)
+        rate_hz = args.rate
     augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
+    weights = _data_weights(args.weight, args.data)
     trajectories = {
         str(path): (read_trajectory(path), operator)
         for path, operator in files_with_operators(args.data)
@@ -614,19 +649,41 @@ def cmd_train(args: argparse.Namespace) -> int:
             args.seed,
             args.jobs,
         )
+    # A weighted folder's recordings (and their augmented copies) are cut into chunks
+    # that many times per epoch, each at its own random phase.
+    train_set = [s for s in train_set for _ in range(weights.get(s.name.split("#")[0], 1))]
     config = TrainConfig(
-        epochs=args.epochs, loss=args.loss, seed=args.seed, rate_hz=args.rate, threads=args.threads
+        epochs=args.epochs,
+        loss=args.loss,
+        seed=args.seed,
+        rate_hz=rate_hz,
+        threads=args.threads,
+        learning_rate=args.learning_rate,
     )
     print(
         f"training on {len(train_set)} recordings ({len({s.operator for s in train_set})} "
         f"operators, {augment.copies} augmented copies each), validating on "
         f"{len({s.operator for s in validation})} operators, testing on "
-        f"{len({s.operator for s in test})} held-out operators ({args.features} features)",
+        f"{len({s.operator for s in test})} held-out operators "
+        f"({feature_config.feature_set} features"
+        + (f", fine-tuning {args.init}" if initial is not None else "")
+        + ")",
         file=sys.stderr,
     )
-    checkpoint = train(train_set, validation, config, feature_config, progress=True)
+    checkpoint = train(
+        train_set,
+        validation,
+        config,
+        None if initial is not None else feature_config,
+        progress=True,
+        initial=initial,
+    )
     metrics = dict(checkpoint.metrics, augmentation=dataclasses.asdict(augment))
     metrics["data"] = [str(p) for p in args.data]
+    if weights:
+        metrics["data_weights"] = {str(p): w for p, w in args.weight}
+    if initial is not None:
+        metrics["initial_model"] = str(args.init)
     if test:
         metrics["test"] = evaluate_sequences(checkpoint, test)
         metrics["test_operators"] = sorted({s.operator for s in test})
@@ -956,6 +1013,30 @@ def build_parser() -> argparse.ArgumentParser:
         type=_number(1.0, MAX_RATE_HZ, "Hz"),
         default=100.0,
         help="model clock, Hz (default 100): recordings at any rate are resampled onto it",
+    )
+    tr.add_argument(
+        "--weight",
+        type=_data_weight,
+        action="append",
+        default=[],
+        metavar="PATH=N",
+        help="draw the recordings of --data entry PATH N times per epoch (repeatable; "
+        "default 1), e.g. to give a few recordings of your own task weight beside "
+        "large generated sets",
+    )
+    tr.add_argument(
+        "--init",
+        metavar="MODEL",
+        help="fine-tune this model (.npz) instead of starting from random weights; its "
+        "feature set, normalisation and clock are kept (--features, --dominant and "
+        "--rate are then ignored)",
+    )
+    tr.add_argument(
+        "--learning-rate",
+        type=_number(1e-6, 1.0),
+        default=5e-3,
+        help="Adam's initial step size, decayed along a cosine (default 5e-3; about 1e-3 "
+        "for fine-tuning)",
     )
     tr.add_argument("--validation-fraction", type=_FRACTION, default=0.15, help="of the operators")
     tr.add_argument("--test-fraction", type=_FRACTION, default=0.15, help="of the operators")

@@ -106,13 +106,33 @@ def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, r
     checkpoint = load_checkpoint(DEFAULT_MODEL)
     assert checkpoint.feature_config.feature_set == "invariant"
     assert checkpoint.temperature != 1.0  # calibrated on validation operators
-    assert checkpoint.metrics["test"]["core_accuracy"] >= 0.94
+    # its own held-out operators: three families and the closed-loop scenario operator
+    assert checkpoint.metrics["test"]["core_accuracy"] >= 0.9
     write = {"a": generate_dataset, "b": generate_dataset_b, "c": generate_dataset_c}[family]
     write(tmp_path, operators=2, minutes=1.0, seed=12345, rate_hz=rate)
     sequences = load_sequences([tmp_path], checkpoint.rate_hz, checkpoint.feature_config)
     metrics = evaluate_sequences(checkpoint, sequences)
     assert metrics["core_accuracy"] > 0.9, metrics["core_accuracy"]
     assert metrics["calibration"]["ece"] < 0.1
+
+
+@pytest.mark.parametrize("scenario", ["trash_bin", "open_bottle"])
+def test_shipped_model_recognises_scenario_operators_it_never_saw(tmp_path, scenario) -> None:
+    """On a closed-loop scenario operator of a seed outside its training seeds
+    (1000-1019), the shipped model recognises the labelled actions (loose bound on one
+    short run: docs/classifier has the real scores; the previous model, trained on the
+    three families only, scored 0.52-0.68 core accuracy on the bottle)."""
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+    from qp_bimanual.classifier.dataset import load_sequences
+    from qp_bimanual.cli import main
+
+    log = tmp_path / f"{scenario}.csv"
+    args = ["run", scenario, "--headless", "--seed", "4242", "--condition", "unassisted"]
+    assert main([*args, "--log", str(log)]) == 0
+    checkpoint = load_checkpoint(DEFAULT_MODEL)
+    sequences = load_sequences([log], checkpoint.rate_hz, checkpoint.feature_config)
+    metrics = evaluate_sequences(checkpoint, sequences)
+    assert metrics["core_accuracy"] > 0.85, metrics["core_accuracy"]
 
 
 def test_features_on_worker_processes_equal_the_serial_ones(tmp_path) -> None:
@@ -140,3 +160,39 @@ def test_unlabelled_data_is_refused_clearly() -> None:
         train(unlabelled, [], TrainConfig(epochs=1))
     with pytest.raises(ConfigError, match="no labelled samples"):
         evaluate_sequences(None, unlabelled)
+
+
+def test_fine_tuning_starts_from_the_initial_model() -> None:
+    """`train(initial=...)` keeps the initial model's feature set and normalisation and
+    starts from its weights with the calibration temperature undone: with a vanishing
+    step size the trained weights are the initial ones (to float32)."""
+    import dataclasses
+
+    from qp_bimanual.classifier.checkpoint import ModelCheckpoint
+    from qp_bimanual.features import FeatureConfig
+    from tests.conftest import random_lstm_weights
+
+    seqs = [
+        sequence_from_trajectory(SimulatedOperatorSource(20.0, seed=s).trajectory, f"op{s}", 100.0)
+        for s in range(3)
+    ]
+    n = seqs[0].features.shape[1]
+    mean, std = np.full(n, 0.5), np.full(n, 2.0)
+    initial = ModelCheckpoint(random_lstm_weights(1, n), mean, std, temperature=1.7)
+    config = TrainConfig(epochs=1, batch_size=8, chunk_seconds=4.0, learning_rate=1e-12)
+    tuned = train(seqs[:2], seqs[2:], config, initial=initial)
+    np.testing.assert_array_equal(tuned.feature_mean, mean)
+    np.testing.assert_array_equal(tuned.feature_std, std)
+    assert tuned.feature_config == initial.feature_config
+    w0, w1 = initial.weights, tuned.weights
+    np.testing.assert_allclose(w1.w_ih, w0.w_ih, atol=1e-6)
+    np.testing.assert_allclose(w1.w_hh, w0.w_hh, atol=1e-6)
+    np.testing.assert_allclose(w1.b, w0.b, atol=1e-6)
+    # the head as trained: the folded-in temperatures divided out again
+    np.testing.assert_allclose(w1.w_out * tuned.temperature, w0.w_out * 1.7, atol=1e-5)
+    np.testing.assert_allclose(w1.b_out * tuned.temperature, w0.b_out * 1.7, atol=1e-5)
+    other = dataclasses.replace(FeatureConfig(), dominant="left")
+    with pytest.raises(ConfigError, match="keeps the initial model's feature set"):
+        train(seqs[:2], seqs[2:], config, other, initial=initial)
+    with pytest.raises(ConfigError, match="clock"):
+        train(seqs[:2], seqs[2:], dataclasses.replace(config, rate_hz=50.0), initial=initial)

@@ -70,3 +70,58 @@ for n in trash_bin open_bottle plates cups breakfast; do
   qp-bimanual evaluate-classifier --model model_AB.npz scen/${n}_*.csv
   qp-bimanual evaluate-classifier --model model_ABC.npz scen/${n}_*.csv
 done
+
+# 6. Third round: the closed-loop scenario operator (issue 14) as a fourth source.
+#    Training recordings of seeds 1000-1019 (every other one with mirror coupling 0.1-0.3),
+#    one folder per scenario; test recordings of seeds 100-102, plain and (bottle,
+#    breakfast) with mirror coupling 0.2. No seed is in both.
+for n in trash_bin open_bottle plates cups breakfast; do
+  mkdir -p S_$n
+  for s in $(seq 1000 1019); do
+    k=$(python -c "print([0, 0.1, 0, 0.2, 0, 0.3][$s % 6])")
+    qp-bimanual run $n --headless --seed $s --condition unassisted --mirror-coupling $k \
+      --log S_$n/${n}_$s.csv > /dev/null
+  done
+done
+mkdir -p scen_cl
+for s in 100 101 102; do
+  for n in trash_bin open_bottle plates cups breakfast; do
+    qp-bimanual run $n --headless --seed $s --condition unassisted --log scen_cl/${n}_$s.csv > /dev/null
+  done
+  for n in open_bottle breakfast; do
+    qp-bimanual run $n --headless --seed $s --condition unassisted --mirror-coupling 0.2 \
+      --log scen_cl/${n}_${s}_mirror.csv > /dev/null
+  done
+done
+# The second round's model fine-tuned on the three families plus the scenario folders,
+# weighted (unweighted they would be 3-7 % of the recorded minutes). model_noBF leaves
+# the breakfast out (its test is a task the model never saw); model_ABCS is the shipped
+# one.
+git -C "$DOCS" show 8d1a8b2:qp_bimanual/classifier/models/action_lstm.npz > model_ABC.npz
+FT="--init model_ABC.npz --loss ce --epochs 5 --learning-rate 1e-3 --augment 1"
+W4="--weight S_trash_bin=10 --weight S_open_bottle=10 --weight S_plates=10 --weight S_cups=10"
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups $W4 $FT \
+  --out model_noBF.npz
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 $FT --out model_ABCS.npz
+for m in ABC noBF ABCS; do  # (model_ABC on the families: ABC_on_*.json, above)
+  qp-bimanual evaluate-classifier --model model_$m.npz scen_cl --by-file \
+    --json "$DOCS/round3_${m}_on_scenarios.json"
+  for n in trash_bin open_bottle plates cups breakfast; do
+    qp-bimanual evaluate-classifier --model model_$m.npz scen_cl/${n}_*.csv
+  done
+done
+for m in noBF ABCS; do
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model model_$m.npz ${f}_test --json "$DOCS/round3_${m}_on_$f.json"
+  done
+done
+qp-bimanual evaluate-classifier --model model_ABCS.npz C_test --sweep --plots "$DOCS/plots_ABCS_on_C" \
+  --json "$DOCS/round3_ABCS_on_C_sweep.json"
+qp-bimanual evaluate-classifier --model model_ABCS.npz scen_cl --sweep \
+  --json "$DOCS/round3_ABCS_on_scenarios_sweep.json"
+# In the loop: every study of docs/study again with the shipped model, and the breakfast
+# with mirror coupling with the breakfast held out of training.
+qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm \
+  --model model_noBF.npz --json "$DOCS/round3_noBF_breakfast_mirror0.2.json" \
+  > "$DOCS/round3_noBF_breakfast_mirror0.2.md"

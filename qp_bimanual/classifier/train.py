@@ -131,21 +131,56 @@ def _export(model: object) -> LSTMWeights:
     )
 
 
+def _import(torch: object, model: object, checkpoint: ModelCheckpoint) -> None:
+    """Load a checkpoint's weights into ``model``: the head un-divided by the calibration
+    temperature, the LSTM's summed bias put on its input side (the sum is what counts)."""
+    w, temperature = checkpoint.weights, checkpoint.temperature
+    state = {
+        "lstm.weight_ih_l0": w.w_ih,
+        "lstm.weight_hh_l0": w.w_hh,
+        "lstm.bias_ih_l0": w.b,
+        "lstm.bias_hh_l0": np.zeros_like(w.b),
+        "head.weight": w.w_out * temperature,
+        "head.bias": w.b_out * temperature,
+    }
+    model.load_state_dict(
+        {key: torch.from_numpy(np.asarray(value, np.float32)) for key, value in state.items()}
+    )
+
+
 def train(
     train_set: Sequence[LabelledSequence],
     validation_set: Sequence[LabelledSequence],
     config: TrainConfig | None = None,
     feature_config: FeatureConfig | None = None,
     progress: bool = False,
+    initial: ModelCheckpoint | None = None,
 ) -> ModelCheckpoint:
     """Train and return the checkpoint of the best validation epoch (its ``metrics``
-    hold that epoch's validation metrics and the training history)."""
+    hold that epoch's validation metrics and the training history).
+
+    ``initial`` fine-tunes a trained model instead of starting from random weights: its
+    weights (calibration temperature undone), feature set and normalisation are kept,
+    so new recordings refine the model rather than redefine its input scaling."""
     config = config or TrainConfig()
     torch = require("torch", "training the action classifier")
     torch.manual_seed(config.seed)
     torch.set_num_threads(config.threads)
     rng = np.random.default_rng(config.seed)
     require_labels(train_set, "training")
+    if initial is not None:
+        if feature_config is not None and feature_config != initial.feature_config:
+            raise ConfigError(
+                "fine-tuning keeps the initial model's feature set "
+                f"({initial.feature_config.feature_set!r}, dominant "
+                f"{initial.feature_config.dominant!r}); do not pass another one"
+            )
+        if not math.isclose(config.rate_hz, initial.rate_hz):
+            raise ConfigError(
+                f"fine-tuning keeps the initial model's clock ({initial.rate_hz:g} Hz); "
+                f"got rate {config.rate_hz:g} Hz"
+            )
+        feature_config = initial.feature_config
     feature_config = feature_config or FeatureConfig()
     n_features = feature_config.n_features
     for s in (*train_set, *validation_set):
@@ -154,8 +189,12 @@ def train(
                 f"{s.name}: {s.features.shape[1]} feature columns, the "
                 f"{feature_config.feature_set!r} set has {n_features}"
             )
-    mean, std = normalisation(train_set)
     model = _model(torch, n_features)
+    if initial is None:
+        mean, std = normalisation(train_set)
+    else:
+        mean, std = initial.feature_mean, initial.feature_std
+        _import(torch, model, initial)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
     lowest = config.final_learning_fraction * config.learning_rate
     best: tuple[float, dict, dict] | None = None
