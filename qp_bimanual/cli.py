@@ -113,17 +113,20 @@ def _data_weight(text: str) -> tuple[str, int]:
 
 
 def _data_weights(weights: Sequence[tuple[str, int]], data: Sequence[str]) -> dict[str, int]:
-    """Each recording's weight (file path → N) from ``--weight PATH=N``; PATH must be
-    one of the ``--data`` entries."""
+    """Each recording's weight (file path → N) from ``--weight PATH=N``; PATH must name
+    one of the ``--data`` entries (compared as paths: ``my_task/`` is ``my_task``)."""
+    from pathlib import Path
+
     from qp_bimanual.classifier.dataset import files_with_operators
 
     out: dict[str, int] = {}
     for path, weight in weights:
-        if path not in data:
+        entry = next((d for d in data if Path(d) == Path(path)), None)
+        if entry is None:
             raise ConfigError(
                 f"--weight {path}={weight}: {path!r} is not one of the --data entries {list(data)}"
             )
-        for file, _ in files_with_operators([path]):
+        for file, _ in files_with_operators([entry]):
             out[str(file)] = weight
     return out
 
@@ -603,7 +606,7 @@ def cmd_generate_data(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from qp_bimanual.classifier.augment import AugmentConfig, augment_sequences
+    from qp_bimanual.classifier.augment import AugmentConfig, augment_sequences, source_recording
     from qp_bimanual.classifier.dataset import (
         files_with_operators,
         sequences_from_trajectories,
@@ -651,7 +654,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         )
     # A weighted folder's recordings (and their augmented copies) are cut into chunks
     # that many times per epoch, each at its own random phase.
-    train_set = [s for s in train_set for _ in range(weights.get(s.name.split("#")[0], 1))]
+    train_set = [s for s in train_set for _ in range(weights.get(source_recording(s.name), 1))]
     config = TrainConfig(
         epochs=args.epochs,
         loss=args.loss,

@@ -188,12 +188,12 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     # that is not a --data entry is refused by name
     tuned = tmp_path / "tuned.npz"
     args_ft = ["train", "--data", str(data), "--out", str(tuned), "--epochs", "1"]
-    args_ft += ["--init", str(model), "--weight", f"{data}=2", "--learning-rate", "1e-3"]
+    args_ft += ["--init", str(model), "--weight", f"{data}/=2", "--learning-rate", "1e-3"]
     assert main([*args_ft, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0
     fine = load_checkpoint(tuned)
     np.testing.assert_array_equal(fine.feature_mean, trained.feature_mean)
     assert fine.metrics["initial_model"] == str(model)
-    assert fine.metrics["data_weights"] == {str(data): 2}
+    assert fine.metrics["data_weights"] == {f"{data}/": 2}  # a trailing slash names it too
     assert fine.metrics["train_recordings"] == 2 * 2 * 3  # 3 operators, augmented, twice
     capsys.readouterr()
     assert main([*args_ft[:-4], "--weight", f"{tmp_path}=2"]) == 2

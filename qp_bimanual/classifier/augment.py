@@ -163,6 +163,14 @@ def _log_uniform(rng: np.random.Generator, bounds: tuple[float, float]) -> float
     return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
 
 
+AUGMENTED_TAG = "#aug"  # an augmented copy is named <recording>#aug<k>(<draws>)
+
+
+def source_recording(name: str) -> str:
+    """The recording an (augmented or original) sequence's name comes from."""
+    return name.split(AUGMENTED_TAG, 1)[0]
+
+
 def augment_sequences(
     sequences: Sequence[LabelledSequence],
     trajectories: Mapping[str, HandTrajectory],
@@ -181,5 +189,5 @@ def augment_sequences(
     for s in sequences:
         for k, (copy, draw) in enumerate(augmented_copies(trajectories[s.name], config, rng)):
             tag = ",".join(f"{key}={value:.3g}" for key, value in draw.items())
-            items.append((copy, s.operator, f"{s.name}#aug{k}({tag})"))
+            items.append((copy, s.operator, f"{s.name}{AUGMENTED_TAG}{k}({tag})"))
     return sequences_from_trajectories(items, rate_hz, feature_config, jobs)
