@@ -198,6 +198,7 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
     )
     _add_switch_margin(p)
     _add_confidence_gate(p)
+    _add_hold_onset(p)
     _add_backend_options(p)
 
 
@@ -246,6 +247,16 @@ def _add_confidence_gate(p: argparse.ArgumentParser) -> None:
         help="a recognised mode engages at calibrated probability >= ENGAGE, releases "
         "below RELEASE and reaches full weight at FULL (default 0.6,0.5,0.8; 'off': engage "
         "on every recognition at full weight)",
+    )
+
+
+def _add_hold_onset(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--hold-onset",
+        action="store_true",
+        help="hold a held hand where it was when the working hand started to move (the "
+        "end of its last pause of >= 0.6 s, up to 4 s back), not where it is when the hold "
+        "is recognised: compensates a late recognition (docs/assistance)",
     )
 
 
@@ -443,6 +454,7 @@ def cmd_study(args: argparse.Namespace) -> int:
         model=args.model,
         switch_margin=args.switch_margin,
         confidence_gate=args.confidence_gate,
+        hold_onset=args.hold_onset,
         scale=args.scale,
         mirror_coupling=args.mirror_coupling,
         perturb_goals=args.perturb_goals,
@@ -517,6 +529,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
         model=args.model,
         switch_margin=args.switch_margin,
         confidence_gate=args.confidence_gate,
+        hold_onset=args.hold_onset,
     )
     result = run_ablation(args.paths, base, args.jobs)
     _emit(args.json, json_text(result), markdown(result))
@@ -840,6 +853,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_switch_margin(study)
     _add_confidence_gate(study)
+    _add_hold_onset(study)
     _add_mirror_coupling(study)
     _add_perturb_goals(study)
     study.add_argument(
@@ -892,6 +906,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_switch_margin(ablate)
     _add_confidence_gate(ablate)
+    _add_hold_onset(ablate)
     ablate.set_defaults(func=cmd_ablate)
 
     replay = sub.add_parser("replay", help="drive the robot from a hand-trajectory file (CSV/NPZ)")

@@ -222,6 +222,15 @@ def axis_angle_to_matrix(axis: np.ndarray, angle: float) -> np.ndarray:
     return np.eye(3) + math.sin(angle) * K + (1.0 - math.cos(angle)) * (K @ K)
 
 
+def pose_between(T_a: np.ndarray, T_b: np.ndarray, s: float) -> np.ndarray:
+    """The pose a fraction ``s`` ∈ [0, 1] of the way from T_a to T_b (4x4): position
+    (1 − s) p_a + s p_b, rotation R_a exp(s log(R_aᵀ R_b)) (the geodesic)."""
+    omega = s * rotation_log(T_a[:3, :3].T @ T_b[:3, :3])
+    angle = float(np.linalg.norm(omega))
+    R = T_a[:3, :3] if angle < 1e-12 else T_a[:3, :3] @ axis_angle_to_matrix(omega, angle)
+    return make_pose(R, (1.0 - s) * T_a[:3, 3] + s * T_b[:3, 3])
+
+
 # -- batched unit quaternions (..., 4), (x, y, z, w) --------------------------------------
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Hamilton product a ⊗ b of (..., 4) quaternion arrays (x, y, z, w)."""

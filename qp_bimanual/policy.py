@@ -27,7 +27,10 @@ the dominant weights that are latched with zero error (hold, fixed-offset relati
 pose) engage fast and release gradually (:func:`~qp_bimanual.tasks.base.blend_weight`).
 Latched quantities (fixed-offset
 transform, hold pose) are captured at activation from the current end-effector poses,
-so a newly engaged task starts with zero error.
+so a newly engaged task starts with zero error. With ``hold_onset`` set, a hold then
+brings its hand back to where it was when the working hand started to move
+(:mod:`qp_bimanual.hold_onset`): the recogniser's latency would otherwise let the held
+hand follow the operator's sympathetic drift until the hold is recognised.
 
 Confidence gating (:class:`ConfidenceGate`): with a classifier in the loop the policy
 also gets the calibrated probability p of the recognised action. A mode engages only
@@ -58,7 +61,9 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
+from qp_bimanual.geometry import pose_between
 from qp_bimanual.hands import SIDES, Side
+from qp_bimanual.hold_onset import HoldOnset, MotionHistory
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import (
     Constraint,
@@ -180,6 +185,9 @@ class AssistanceConfig:
             hands move relative to each other slower than this (the relative-mapped
             goals, robot units, low-passed over ``KEEP_FILTER_TIME``); letting go of an
             object, passing it or working on it moves them apart faster. None: off.
+        hold_onset: when set, a hold's pose is the held hand's at the working hand's
+            movement onset (:mod:`qp_bimanual.hold_onset`); None (default): the pose at
+            activation.
     """
 
     enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
@@ -192,8 +200,13 @@ class AssistanceConfig:
     self_handover: SelfHandoverSettings = field(default_factory=SelfHandoverSettings)
     confidence: ConfidenceGate = field(default_factory=ConfidenceGate)
     fixed_offset_keep: tuple[float, float] | None = (0.1, 0.5)  # [m/s], [rad/s]
+    hold_onset: HoldOnset | None = None
 
     def __post_init__(self) -> None:
+        if not (self.hold_onset is None or isinstance(self.hold_onset, HoldOnset)):
+            raise ConfigError(
+                f"AssistanceConfig.hold_onset must be a HoldOnset or None, got {self.hold_onset!r}"
+            )
         keep = self.fixed_offset_keep
         if keep is not None and not (
             len(keep) == 2 and all(isinstance(v, (int, float)) and v > 0.0 for v in keep)
@@ -347,6 +360,11 @@ class AssistancePolicy:
         self._T_rel_goal_prev: np.ndarray | None = None  # right-to-left goal pose, last tick
         self._relative_velocity = (np.zeros(3), np.zeros(3))  # low-passed [m/s], [rad/s]
         self._idle = True  # no mode engaged or fading: the task weights are mimicry's
+        self._time = 0.0  # [s] since the start
+        onset = config.hold_onset
+        self._history = None if onset is None else MotionHistory(onset)
+        # per side, while a hold brings its hand back: (from, to, elapsed [s], duration [s])
+        self._hold_return: dict[Side, tuple | None] = dict.fromkeys(SIDES)
 
     def mode_of(self, action: str) -> str | None:
         """The mode key an action engages under the enable flags (None: mimicry)."""
@@ -395,7 +413,27 @@ class AssistancePolicy:
         else:
             for side, key in HOLD.items():
                 if mode == key:
-                    self.hold_tasks[side].latch(T_world_ee[side])
+                    T_now = T_world_ee[side].copy()
+                    self.hold_tasks[side].latch(T_now)  # zero error now; the return follows
+                    T_onset = (
+                        None
+                        if self._history is None
+                        else self._history.pose_at_onset(side, self._time, T_now)
+                    )
+                    if T_onset is None:
+                        self._hold_return[side] = None
+                    else:  # (from, to, elapsed, duration [s])
+                        duration = self.config.hold_onset.return_time(T_now, T_onset)
+                        self._hold_return[side] = (T_now, T_onset, 0.0, duration)
+
+    def _advance_hold_return(self, side: Side, dt: float) -> None:
+        """Move the hold's target a tick along its smoothstep from the pose at activation
+        to the pose at the movement onset."""
+        T_from, T_to, elapsed, duration = self._hold_return[side]
+        elapsed += dt
+        s = 1.0 if elapsed >= duration else elapsed / duration
+        self.hold_tasks[side].T_world_target = pose_between(T_from, T_to, s * s * (3.0 - 2.0 * s))
+        self._hold_return[side] = None if s >= 1.0 else (T_from, T_to, elapsed, duration)
 
     def step(
         self,
@@ -417,6 +455,9 @@ class AssistancePolicy:
             confidence: the action's calibrated probability p (1: a given action); gates
                 the mode and scales its weight (:class:`ConfidenceGate`).
         """
+        self._time += dt
+        if self._history is not None:
+            self._history.record(self._time, T_world_goal, T_world_ee)
         mode = self.mode_of(action)
         gate = self.config.confidence
         if mode is not None and confidence < (gate.release if mode == self.mode else gate.engage):
@@ -470,6 +511,11 @@ class AssistancePolicy:
             pose.position_weight = w.position * scale
             pose.orientation_weight = w.orientation * scale
             hold = self.hold_tasks[side]
+            if self._hold_return[side] is not None:
+                if mode == HOLD[side]:
+                    self._advance_hold_return(side, dt)
+                else:  # released before its hand was back: the hold fades where it is
+                    self._hold_return[side] = None
             hold.position_weight = hold.orientation_weight = blend_weight(
                 self.config.hold_weight, blend[HOLD[side]], engaging=mode == HOLD[side]
             )

@@ -52,6 +52,8 @@ class RunSpec:
         seed: the simulated operator's seed, and the negative control's.
         mirror_coupling: the operator's holding hand's sympathetic movement [-].
         perturb_goals: the negative control's goal noise, RMS [mm] (0: off).
+        hold_onset: back-date a hold to the working hand's movement onset
+            (:mod:`qp_bimanual.hold_onset`; default off).
     """
 
     robot: str = "qpb-torso"
@@ -72,6 +74,7 @@ class RunSpec:
     seed: int = 0
     mirror_coupling: float = 0.0
     perturb_goals: float = 0.0  # [mm]
+    hold_onset: bool = False
 
     def __post_init__(self) -> None:
         for name, allowed in (
@@ -123,6 +126,7 @@ def build_controller(spec: RunSpec) -> SharedController:
     from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
     from qp_bimanual.conditions import condition_config, parse_assist
     from qp_bimanual.controller import ControllerConfig, SharedController
+    from qp_bimanual.hold_onset import HoldOnset
     from qp_bimanual.retargeting import RetargetConfig
     from qp_bimanual.robot import load_robot
 
@@ -142,7 +146,9 @@ def build_controller(spec: RunSpec) -> SharedController:
     config = dataclasses.replace(
         config,
         assistance=dataclasses.replace(
-            config.assistance, confidence=confidence_gate(spec.confidence_gate)
+            config.assistance,
+            confidence=confidence_gate(spec.confidence_gate),
+            hold_onset=HoldOnset() if spec.hold_onset else None,
         ),
     )
     # the classifier runs in every condition (its accuracy is reported), but only the

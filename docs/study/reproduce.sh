@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # Every file of docs/study: Study 2 (four tasks, 20 simulated operators each, plus the
 # bottle with mirror coupling and the plates at half scale), Study 1 (the breakfast, 20
-# operators; 10 with mirror coupling), the negative controls (0 and 20 mm of goal noise)
+# operators; 10 with mirror coupling), both mirror-coupled studies with --hold-onset, the
+# negative controls (0 and 20 mm of goal noise)
 # and the plots. A study whose JSON is already in OUT_DIR is not run again (resume).
 # Usage: docs/study/reproduce.sh [OUT_DIR] [JOBS]   (default: docs/study, 2 jobs)
 set -euo pipefail
@@ -20,6 +21,9 @@ study open_bottle open_bottle_mirror0.2 --seeds 20 --mirror-coupling 0.2
 study plates plates_scale0.5 --seeds 20 --scale 0.5
 study breakfast breakfast --seeds 20
 study breakfast breakfast_mirror0.2 --seeds 10 --mirror-coupling 0.2
+# the hold back-dated to the working hand's movement onset (--hold-onset)
+study open_bottle open_bottle_mirror0.2_hold_onset --seeds 20 --mirror-coupling 0.2 --hold-onset
+study breakfast breakfast_mirror0.2_hold_onset --seeds 10 --mirror-coupling 0.2 --hold-onset
 for task in trash_bin open_bottle plates cups breakfast; do
   for mm in 0 20; do
     study $task negative_control/${task}_${mm}mm --seeds 5 --classifier oracle --perturb-goals $mm

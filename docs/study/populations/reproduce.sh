@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The per-population mode table of docs/study/README.md: labelled recordings of four
 # operator populations replayed unassisted, LSTM-assisted, oracle-assisted and with each
-# mode alone (oracle labels), summarised per folder (population) by `qp-bimanual ablate`.
+# mode alone (oracle labels), summarised per folder (population) by `qp-bimanual ablate`;
+# then again with --hold-onset.
 # Usage: docs/study/populations/reproduce.sh [WORK_DIR] [JOBS]
 set -euo pipefail
 work=${1:-/tmp/populations}
@@ -16,3 +17,5 @@ for n in trash_bin open_bottle plates cups breakfast; do
   qp-bimanual run $n --headless --classifier oracle --seed 8 --mirror-coupling 0.2 --log CL/${n}_8_mirror.csv > /dev/null
 done
 qp-bimanual ablate A_tremor B C CL --jobs "$jobs" --json ablation_populations.json > ablation_populations.md || true
+# the same with a hold back-dated to the working hand's movement onset
+qp-bimanual ablate A_tremor B C CL --jobs "$jobs" --hold-onset --json ablation_populations_hold_onset.json > ablation_populations_hold_onset.md || true
