@@ -11,7 +11,7 @@ The action began when the working hand started to move after a pause. So when a 
 engages, :class:`MotionHistory` looks back (at most ``lookback``) for the last moment the
 working hand's goal ended a still period of at least ``still_time``, and the held end
 effector's pose at that moment becomes the hold's pose: the hold applies from the onset
-of the action, as it does when the action is known (oracle labels). The hand is brought
+of the action, as it would had the recogniser seen the action at once. The hand is brought
 back there along a smoothstep whose peak speeds are ``return_speed`` and
 ``return_angular_speed`` (the hold's weight dominates from its first tick, so a step in
 its target would be a jerk, and the hand may be holding something), and only where its
@@ -26,6 +26,11 @@ When the working hand is still at activation, or no such pause is found, the hol
 latches the current pose (the behaviour without this rule). Short pauses do not count:
 with ``still_time`` 0.25 s the search found the pauses between the corrective
 submovements of one reach (docs/study/README.md).
+
+The rule is off by default (``AssistanceConfig.hold_onset = None``; ``--hold-onset``): it
+cannot tell a late recognition from an on-time one, and on time (oracle labels on the
+operator families) it undoes the held hand's own movement since the working hand's last
+pause (docs/study/README.md, Study 1).
 """
 
 from __future__ import annotations
@@ -69,7 +74,8 @@ class HoldOnset:
     def __post_init__(self) -> None:
         for f in fields(self):
             value = getattr(self, f.name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not (number and math.isfinite(value) and value > 0):
                 raise ConfigError(f"HoldOnset.{f.name} must be a number > 0, got {value!r}")
         if self.still_time + self.speed_window >= self.lookback:
             raise ConfigError(

@@ -56,6 +56,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields
+from typing import NamedTuple
 
 import numpy as np
 
@@ -269,6 +270,15 @@ _MODE_OF_ACTION: dict[str, tuple[str, str]] = {
 assert set(_MODE_OF_ACTION) | {NULL_LABEL} == set(ACTION_LABELS)
 
 
+class _HoldReturn(NamedTuple):
+    """A hold's target on its way from the pose at activation to the onset pose."""
+
+    T_from: np.ndarray  # (4, 4)
+    T_to: np.ndarray  # (4, 4)
+    elapsed: float  # [s]
+    duration: float  # [s]
+
+
 @dataclass(frozen=True, slots=True)
 class PolicyOutput:
     """What the policy decided this tick.
@@ -363,8 +373,8 @@ class AssistancePolicy:
         self._time = 0.0  # [s] since the start
         onset = config.hold_onset
         self._history = None if onset is None else MotionHistory(onset)
-        # per side, while a hold brings its hand back: (from, to, elapsed [s], duration [s])
-        self._hold_return: dict[Side, tuple | None] = dict.fromkeys(SIDES)
+        # per side, while a hold brings its hand back to its pose at the movement onset
+        self._hold_return: dict[Side, _HoldReturn | None] = dict.fromkeys(SIDES)
 
     def mode_of(self, action: str) -> str | None:
         """The mode key an action engages under the enable flags (None: mimicry)."""
@@ -422,18 +432,20 @@ class AssistancePolicy:
                     )
                     if T_onset is None:
                         self._hold_return[side] = None
-                    else:  # (from, to, elapsed, duration [s])
+                    else:
                         duration = self.config.hold_onset.return_time(T_now, T_onset)
-                        self._hold_return[side] = (T_now, T_onset, 0.0, duration)
+                        self._hold_return[side] = _HoldReturn(T_now, T_onset, 0.0, duration)
 
     def _advance_hold_return(self, side: Side, dt: float) -> None:
         """Move the hold's target a tick along its smoothstep from the pose at activation
         to the pose at the movement onset."""
-        T_from, T_to, elapsed, duration = self._hold_return[side]
-        elapsed += dt
-        s = 1.0 if elapsed >= duration else elapsed / duration
-        self.hold_tasks[side].T_world_target = pose_between(T_from, T_to, s * s * (3.0 - 2.0 * s))
-        self._hold_return[side] = None if s >= 1.0 else (T_from, T_to, elapsed, duration)
+        ret = self._hold_return[side]
+        elapsed = ret.elapsed + dt
+        s = 1.0 if elapsed >= ret.duration else elapsed / ret.duration
+        self.hold_tasks[side].T_world_target = pose_between(
+            ret.T_from, ret.T_to, s * s * (3.0 - 2.0 * s)
+        )
+        self._hold_return[side] = None if s >= 1.0 else ret._replace(elapsed=elapsed)
 
     def step(
         self,

@@ -80,6 +80,8 @@ def test_the_history_samples_every_10_ms_whatever_the_tick() -> None:
 def test_bad_onset_settings_are_rejected() -> None:
     with pytest.raises(ConfigError, match="still_time"):
         HoldOnset(still_time=-1.0)
+    with pytest.raises(ConfigError, match="max_gain"):
+        HoldOnset(max_gain=True)
     with pytest.raises(ConfigError, match="return_speed"):
         HoldOnset(return_speed=float("nan"))
     with pytest.raises(ConfigError, match="lookback"):
