@@ -254,9 +254,9 @@ def _add_hold_onset(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--hold-onset",
         action="store_true",
-        help="hold a held hand where it was when the working hand started to move (the "
-        "end of its last pause of >= 0.6 s, up to 4 s back), not where it is when the hold "
-        "is recognised: compensates a late recognition (docs/assistance)",
+        help="bring a recognised hold's hand back to where it was when the working hand "
+        "started to move, not where it is when the hold is recognised: compensates the "
+        "recogniser's latency (off by default; docs/assistance)",
     )
 
 

@@ -333,6 +333,7 @@ class SharedController:
         t_retarget = clock()
 
         confidence = 1.0
+        recognised = action is None and self.classifier is not None
         if action is None:
             if self.classifier is None:
                 action = NULL_LABEL
@@ -344,8 +345,9 @@ class SharedController:
         t_classify = clock()
 
         decision = self.policy.step(
-            action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt, confidence
-        )
+            action, retarget.T_world_goal, self.T_world_ee, self.hand_distance, dt, confidence,
+            recognised,
+        )  # fmt: skip
         t_policy = clock()
 
         q_prev, step_prev = self.q, self.dq_step

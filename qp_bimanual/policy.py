@@ -27,8 +27,8 @@ the dominant weights that are latched with zero error (hold, fixed-offset relati
 pose) engage fast and release gradually (:func:`~qp_bimanual.tasks.base.blend_weight`).
 Latched quantities (fixed-offset
 transform, hold pose) are captured at activation from the current end-effector poses,
-so a newly engaged task starts with zero error. With ``hold_onset`` set, a hold then
-brings its hand back to where it was when the working hand started to move
+so a newly engaged task starts with zero error. With ``hold_onset`` set, a recognised
+hold then brings its hand back to where it was when the working hand started to move
 (:mod:`qp_bimanual.hold_onset`): the recogniser's latency would otherwise let the held
 hand follow the operator's sympathetic drift until the hold is recognised.
 
@@ -186,9 +186,9 @@ class AssistanceConfig:
             hands move relative to each other slower than this (the relative-mapped
             goals, robot units, low-passed over ``KEEP_FILTER_TIME``); letting go of an
             object, passing it or working on it moves them apart faster. None: off.
-        hold_onset: when set, a hold's pose is the held hand's at the working hand's
-            movement onset (:mod:`qp_bimanual.hold_onset`); None (default): the pose at
-            activation.
+        hold_onset: when set, a recognised hold's pose is the held hand's at the onset
+            of the working hand's movement (:mod:`qp_bimanual.hold_onset`); None
+            (default): the pose at activation.
     """
 
     enabled: AssistanceFlags = field(default_factory=AssistanceFlags)
@@ -410,8 +410,11 @@ class AssistancePolicy:
         self._relative_velocity = (v, w)
         return float(np.linalg.norm(v)) < keep[0] and float(np.linalg.norm(w)) < keep[1]
 
-    def _activate(self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray) -> None:
-        """Latch what the newly engaged mode needs (zero error at activation)."""
+    def _activate(
+        self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray, recognised: bool
+    ) -> None:
+        """Latch what the newly engaged mode needs (zero error at activation); a recognised
+        hold is then brought back to the pose at its onset (``hold_onset``)."""
         if mode == FIXED_OFFSET:
             self.fixed_offset.latch(T_world_goal, T_world_ee)
             self._T_rel_goal_prev = None
@@ -425,9 +428,10 @@ class AssistancePolicy:
                 if mode == key:
                     T_now = T_world_ee[side].copy()
                     self.hold_tasks[side].latch(T_now)  # zero error now; the return follows
+                    onset = self.config.hold_onset
                     T_onset = (
                         None
-                        if self._history is None
+                        if onset is None or not (recognised or onset.given_actions)
                         else self._history.pose_at_onset(side, self._time, T_now)
                     )
                     if T_onset is None:
@@ -455,6 +459,7 @@ class AssistancePolicy:
         hand_distance: float,
         dt: float,
         confidence: float = 1.0,
+        recognised: bool = False,
     ) -> PolicyOutput:
         """The task set of one tick.
 
@@ -466,9 +471,11 @@ class AssistancePolicy:
             dt: tick [s] (advances the blends).
             confidence: the action's calibrated probability p (1: a given action); gates
                 the mode and scales its weight (:class:`ConfidenceGate`).
+            recognised: the action is a recogniser's (late by its latency: a hold is
+                back-dated, ``hold_onset``), not a given one (oracle labels, a script).
         """
         self._time += dt
-        if self._history is not None:
+        if self._history is not None and (recognised or self.config.hold_onset.given_actions):
             self._history.record(self._time, T_world_goal, T_world_ee)
         mode = self.mode_of(action)
         gate = self.config.confidence
@@ -484,7 +491,7 @@ class AssistancePolicy:
             return PolicyOutput(self._task_set, T_world_goal, None, {}, None)
         if mode != self.mode:
             if mode is not None:
-                self._activate(mode, T_world_goal, T_world_ee)
+                self._activate(mode, T_world_goal, T_world_ee, recognised)
             self.mode = mode
         switch_time = self.config.switch_time
         rate = dt / switch_time if switch_time > 0 else 1.0

@@ -52,8 +52,8 @@ class RunSpec:
         seed: the simulated operator's seed, and the negative control's.
         mirror_coupling: the operator's holding hand's sympathetic movement [-].
         perturb_goals: the negative control's goal noise, RMS [mm] (0: off).
-        hold_onset: back-date a hold to the working hand's movement onset
-            (:mod:`qp_bimanual.hold_onset`; default off).
+        hold_onset: back-date a recognised hold to the onset of the working hand's
+            movement (:mod:`qp_bimanual.hold_onset`; default off).
     """
 
     robot: str = "qpb-torso"
