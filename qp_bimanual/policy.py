@@ -411,10 +411,11 @@ class AssistancePolicy:
         return float(np.linalg.norm(v)) < keep[0] and float(np.linalg.norm(w)) < keep[1]
 
     def _activate(
-        self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray, recognised: bool
+        self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray, back_date: bool
     ) -> None:
-        """Latch what the newly engaged mode needs (zero error at activation); a recognised
-        hold is then brought back to the pose at its onset (``hold_onset``)."""
+        """Latch what the newly engaged mode needs (zero error at activation); with
+        ``back_date`` a hold is then brought back to the pose at its onset
+        (``hold_onset``)."""
         if mode == FIXED_OFFSET:
             self.fixed_offset.latch(T_world_goal, T_world_ee)
             self._T_rel_goal_prev = None
@@ -428,11 +429,8 @@ class AssistancePolicy:
                 if mode == key:
                     T_now = T_world_ee[side].copy()
                     self.hold_tasks[side].latch(T_now)  # zero error now; the return follows
-                    onset = self.config.hold_onset
                     T_onset = (
-                        None
-                        if onset is None or not (recognised or onset.given_actions)
-                        else self._history.pose_at_onset(side, self._time, T_now)
+                        self._history.pose_at_onset(side, self._time, T_now) if back_date else None
                     )
                     if T_onset is None:
                         self._hold_return[side] = None
@@ -475,7 +473,9 @@ class AssistancePolicy:
                 back-dated, ``hold_onset``), not a given one (oracle labels, a script).
         """
         self._time += dt
-        if self._history is not None and (recognised or self.config.hold_onset.given_actions):
+        onset = self.config.hold_onset
+        back_date = onset is not None and (recognised or onset.given_actions)
+        if back_date:
             self._history.record(self._time, T_world_goal, T_world_ee)
         mode = self.mode_of(action)
         gate = self.config.confidence
@@ -491,7 +491,7 @@ class AssistancePolicy:
             return PolicyOutput(self._task_set, T_world_goal, None, {}, None)
         if mode != self.mode:
             if mode is not None:
-                self._activate(mode, T_world_goal, T_world_ee, recognised)
+                self._activate(mode, T_world_goal, T_world_ee, back_date)
             self.mode = mode
         switch_time = self.config.switch_time
         rate = dt / switch_time if switch_time > 0 else 1.0
