@@ -635,10 +635,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         from qp_bimanual.classifier.checkpoint import load_checkpoint
 
         initial = load_checkpoint(args.init)
+        if args.clock is not None:  # moving a trained model onto the other clock
+            initial = dataclasses.replace(
+                initial,
+                feature_config=dataclasses.replace(initial.feature_config, clock=args.clock),
+            )
         feature_config = initial.feature_config
         rate_hz = initial.rate_hz
     else:
-        feature_config = FeatureConfig(args.dominant, feature_set=args.features)
+        feature_config = FeatureConfig(
+            args.dominant, feature_set=args.features, clock=args.clock or "wall"
+        )
         rate_hz = args.rate
     augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
     weights = _data_weights(args.weight, args.data)
@@ -1007,6 +1014,13 @@ def build_parser() -> argparse.ArgumentParser:
         help="feature set: dimensionless invariant rows (default) or the paper's six",
     )
     tr.add_argument(
+        "--clock",
+        choices=("wall", "operator"),
+        help="what the model clock counts: wall seconds (default for a new model) or "
+        "operator time, scaled by the person's estimated tempo (invariant features only; "
+        "with --init it moves the initial model onto that clock)",
+    )
+    tr.add_argument(
         "--augment",
         type=_integer(0, MAX_AUGMENT),
         default=1,
@@ -1046,7 +1060,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--init",
         metavar="MODEL",
         help="fine-tune this model (.npz) instead of starting from random weights; its "
-        "feature set, normalisation and clock are kept (--features, --dominant and "
+        "feature set, normalisation and clock rate are kept (--features, --dominant and "
         "--rate are then ignored)",
     )
     tr.add_argument(

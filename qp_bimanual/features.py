@@ -46,6 +46,7 @@ N_FEATURES = len(FEATURE_NAMES)
 
 
 FEATURE_SETS: tuple[str, ...] = ("paper", "invariant")
+CLOCKS: tuple[str, ...] = ("wall", "operator")
 
 INVARIANT_FEATURE_NAMES: tuple[str, ...] = (
     "log_distance_long",
@@ -84,6 +85,12 @@ class FeatureConfig:
         prior_angular_speed: prior angular-speed scale S_ω [rad/s].
         floor: κ, the floor of every speed ratio, as a fraction of its scale (keeps the
             logarithm of a still hand finite and scale-free).
+        clock: what the model clock counts (:class:`ClockedFeatureStream`): ``"wall"``
+            seconds, or ``"operator"`` time, wall time × the operator's tempo ρ
+            (:class:`TempoEstimate`), so that a person moving at half speed is seen at
+            the tempo of the training people (invariant set only).
+        tempo_reference: r₀, the tempo rate S / D [1/s] at which ρ = 1.
+        tempo_range: ρ is kept within [1 / range, range] [-] (≥ 1).
     """
 
     dominant: str = "right"
@@ -96,6 +103,9 @@ class FeatureConfig:
     prior_speed: float = 0.2  # [m/s]
     prior_angular_speed: float = 0.6  # [rad/s]
     floor: float = 0.05  # [-]
+    clock: str = "wall"
+    tempo_reference: float = 0.28  # [1/s]
+    tempo_range: float = 4.0  # [-]
 
     def __post_init__(self) -> None:
         if self.dominant not in ("left", "right"):
@@ -106,12 +116,20 @@ class FeatureConfig:
             raise ConfigError(
                 f"FeatureConfig.feature_set must be one of {FEATURE_SETS}, got {self.feature_set!r}"
             )
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"FeatureConfig.clock must be one of {CLOCKS}, got {self.clock!r}")
+        if self.clock == "operator" and self.feature_set != "invariant":
+            raise ConfigError("FeatureConfig.clock 'operator' needs the 'invariant' feature set")
         for f in fields(self)[2:]:
+            if f.name == "clock":
+                continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, (int, float)):
                 raise ConfigError(f"FeatureConfig.{f.name} must be a number, got {value!r}")
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"FeatureConfig.{f.name} must be > 0, got {value!r}")
+        if self.tempo_range < 1.0:
+            raise ConfigError(f"FeatureConfig.tempo_range must be >= 1, got {self.tempo_range!r}")
 
     @property
     def dominant_side(self) -> Side:
@@ -458,33 +476,155 @@ def _world_rotvec(a: np.ndarray, b: np.ndarray) -> tuple[float, float, float]:
 MAX_CLOCK_GAP = 0.25  # [s] a longer gap between valid samples re-anchors the clock
 
 
+class TempoEstimate:
+    """The operator's tempo ρ, estimated online from the hands' motion, for the
+    ``"operator"`` model clock.
+
+    Why: the LSTM's dynamics are per tick, so a person who moves at half speed shows it
+    the same movement stretched over twice as many ticks; augmentation over tempo only
+    teaches it to tolerate that (−3 to −10 points of core accuracy at time ×2). A rate
+    with units 1/s that is invariant to the operator's size is r = S / D, S the running
+    mean of the faster hand's slow-filtered speed (τ_s) and D the running mean of the
+    hands' distance (both with the τ of ``scale_time`` and the prior rule of
+    :class:`InvariantFeatureStream`; the prior is r = r₀). Scaling time by k scales r by
+    1/k, scaling positions leaves it unchanged; on family B's test operators its
+    logarithm follows the generator's own tempo draw with correlation 0.89. Then
+    ρ = clip(r / r₀, 1 / ``tempo_range``, ``tempo_range``) (r₀ = ``tempo_reference``),
+    and operator time advances by ρ Δt.
+
+    r₀ = 0.28/s is about the median r of the slowest training source, the scenarios'
+    closed-loop operator, so nobody is seen in fewer ticks per movement than on the wall
+    clock and onsets are not recognised later (with r₀ = 0.55/s, family A's median, the
+    scenarios' onset latency went from 200 to 370 ms). The price is CPU: a family-A
+    person (ρ ≈ 2) costs two LSTM steps per 100 Hz sample.
+    """
+
+    def __init__(self, config: FeatureConfig) -> None:
+        c = config
+        self._settings = np.array(
+            [c.slow_filter_time, c.scale_time, c.prior_time, c.tempo_reference, c.tempo_range]
+        )
+        self.reset()
+
+    def reset(self) -> None:
+        # started (0: no, 1: yes, 2: restarted), t of the last sample, t − elapsed
+        # operator time, D, S, ρ
+        self._state = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 1.0])
+        self._p_prev = np.zeros((2, 3))
+        self._filters = np.zeros((2, 2, 3))  # per hand: slow stage 1, slow stage 2
+
+    def restart(self) -> None:
+        """Forget the velocity history but keep the scales and ρ (after a tracker jump
+        the motion across the gap is not motion, and the person's tempo is unchanged)."""
+        if self._state[0] != 0.0:
+            self._state[0] = 2.0
+            self._filters[:] = 0.0
+
+    @property
+    def rho(self) -> float:
+        """ρ [-] after the last sample (1 before the first)."""
+        return float(self._state[5])
+
+    def update(self, t: float, position: np.ndarray) -> float:
+        """ρ after the valid sample at wall time ``t`` [s], positions (2, 3) [m]."""
+        _tempo_step(float(t), position, self._settings, self._state, self._p_prev, self._filters)
+        return float(self._state[5])
+
+
+@kernel
+def _tempo_step(
+    t: float,
+    p: np.ndarray,
+    settings: np.ndarray,
+    state: np.ndarray,
+    p_prev: np.ndarray,
+    filters: np.ndarray,
+) -> None:
+    """:meth:`TempoEstimate.update`, compiled: advances ``state``, the last sample and
+    ``filters`` in place."""
+    slow_filter_time, scale_time, prior_time = settings[0], settings[1], settings[2]
+    reference, limit = settings[3], settings[4]
+    distance = max(_distance(p[0], p[1]), 1e-9)
+    if state[0] == 0.0:
+        state[0], state[1], state[2] = 1.0, t, t
+        state[3], state[4] = distance, reference * distance
+    elif state[0] == 2.0:  # restarted: this sample only starts the velocity history
+        if not t > state[1]:
+            return
+        state[0] = 1.0
+        state[2] += t - state[1]  # the gap adds no operator time
+        state[1] = t
+    else:
+        dt = t - state[1]
+        if not dt > 0.0:
+            return
+        state[1] = t
+        # the filter and the running means forget in operator time (ρ Δt), so that their
+        # view of a movement does not depend on its tempo
+        dtau = state[5] * dt
+        a_slow = 1.0 - math.exp(-dtau / slow_filter_time)
+        speed = 0.0
+        for side in range(2):
+            f = filters[side]
+            for i in range(3):
+                v = (p[side, i] - p_prev[side, i]) / dt
+                f[0, i] += a_slow * (v - f[0, i])
+                f[1, i] += a_slow * (f[0, i] - f[1, i])
+            speed = max(speed, _length(f[1]))
+        state[2] += dt - dtau  # elapsed operator time: t − state[2]
+        a_scale = min(1.0, dtau / min(scale_time, prior_time + t - state[2]))
+        state[3] += a_scale * (distance - state[3])
+        state[4] += a_scale * (speed - state[4])
+        rate = state[4] / max(state[3], 1e-9)
+        state[5] = min(max(rate / reference, 1.0 / limit), limit)
+    p_prev[:, :] = p
+
+
 class ClockedFeatureStream:
     """Feature rows on a fixed model clock, whatever the input rate.
 
     The LSTM's dynamics are per step, so a model trained at 100 Hz would see a 50 Hz
     recording in slow motion. Valid samples are therefore resampled onto the clock
-    t₀ + k / ``rate_hz`` (t₀: the first valid sample): positions linearly, orientations
+    τ₀ + k / ``rate_hz`` (τ₀: the first valid sample): positions linearly, orientations
     by slerp, q(s) = q_a ⊗ exp(s · log(q_a⁻¹ q_b)), between the two valid samples around
-    each tick. A sample at time t_b emits the ticks t_a < t_k ≤ t_b (none, one or
+    each tick. A sample at time t_b emits the ticks τ_a < τ_k ≤ τ_b (none, one or
     several), so the resampling is causal and adds no delay; at the model's own rate
     every sample is exactly one tick. After a gap longer than :data:`MAX_CLOCK_GAP`
     (tracking loss), the clock re-anchors at the next valid sample instead of emitting a
     burst of interpolated ticks. :func:`clocked_features` is this stream run over a
     whole recording, so batch and online results are identical.
+
+    τ is wall time with the ``"wall"`` clock. With the ``"operator"`` clock it is
+    operator time, τ_b = τ_a + ρ_a (t_b − t_a) (ρ from :class:`TempoEstimate`, as it
+    stood at sample a), and the feature stream runs on it too (its filters and running
+    means forget in operator time), so a recording replayed at any constant tempo
+    within the clip range gives the same rows once the estimate has settled. Ticks are
+    reported at their wall times.
     """
 
     def __init__(self, rate_hz: float, config: FeatureConfig | None = None) -> None:
         if not (math.isfinite(rate_hz) and rate_hz > 0):
             raise ConfigError(f"ClockedFeatureStream: rate_hz must be > 0, got {rate_hz!r}")
-        self.period = 1.0 / rate_hz  # [s]
+        self.period = 1.0 / rate_hz  # [s] (of the clock's time)
         self.config = config or FeatureConfig()
         self.features = self.config.stream()
+        self.tempo = TempoEstimate(self.config) if self.config.clock == "operator" else None
         self.reset()
 
     def reset(self) -> None:
+        """Start afresh: the features, the clock and the tempo estimate."""
+        self.restart()
+        if self.tempo is not None:
+            self.tempo.reset()
+
+    def restart(self) -> None:
+        """Restart the features and the clock at the next valid sample, keeping the tempo
+        estimate (after a tracker jump the person's tempo is unchanged)."""
+        if self.tempo is not None:
+            self.tempo.restart()
         self.features.reset()
-        self._prev: tuple[float, list, list] | None = None  # last valid t, p, q
-        self._t0 = 0.0  # clock anchor [s]
+        self._prev: tuple[float, float, np.ndarray, np.ndarray] | None = None  # t, τ, p, q
+        self._t0 = 0.0  # clock anchor (τ) [s]
         self._k = 0  # next tick index
 
     def update(self, frame: HandFrame) -> list[tuple[float, np.ndarray]]:
@@ -498,26 +638,68 @@ class ClockedFeatureStream:
     ) -> list[tuple[float, np.ndarray]]:
         """As :meth:`update`, from a valid sample's time [s], (2, 3) positions [m] and
         (2, 4) unit quaternions."""
-        p, q = position.tolist(), quaternion.tolist()
         prev = self._prev
         if prev is not None and not t > prev[0]:
             return []
-        self._prev = (t, p, q)
+        if self.tempo is None:
+            tau = t
+        else:
+            tau = t if prev is None else prev[1] + self.tempo.rho * (t - prev[0])
+            self.tempo.update(t, position)
+        p = np.array(position, dtype=float)  # copies: the caller may reuse its arrays
+        q = np.array(quaternion, dtype=float)
+        self._prev = (t, tau, p, q)
         if prev is None or t - prev[0] > MAX_CLOCK_GAP:
-            self._t0, self._k = t, 1
-            return [(t, self.features.update_arrays(t, position, quaternion))]
-        ta, pa, qa = prev
+            self._t0, self._k = tau, 1
+            return [(t, self.features.update_arrays(tau, p, q))]
+        ta, tau_a, pa, qa = prev
         out = []
-        while (tk := self._t0 + self._k * self.period) <= t + 1e-9:
-            s = (tk - ta) / (t - ta)
+        while (tk := self._t0 + self._k * self.period) <= tau + 1e-9:
+            s = (tk - tau_a) / (tau - tau_a)
             if s >= 1.0 - 1e-9:  # the sample itself (exact at the model's own rate)
-                pk, qk = position, quaternion
+                pk, qk = p, q
             else:
-                pk = np.array([[a + s * (b - a) for a, b in zip(*h)] for h in zip(pa, p)])
-                qk = np.array([_slerp(a, b, s) for a, b in zip(qa, q)])
-            out.append((tk, self.features.update_arrays(tk, pk, qk)))
+                pk, qk = np.empty((2, 3)), np.empty((2, 4))
+                _interpolate_hands(pa, qa, p, q, s, pk, qk)
+            wall = tk if self.tempo is None else ta + s * (t - ta)
+            out.append((wall, self.features.update_arrays(tk, pk, qk)))
             self._k += 1
         return out
+
+
+@kernel
+def _interpolate_hands(
+    pa: np.ndarray,
+    qa: np.ndarray,
+    pb: np.ndarray,
+    qb: np.ndarray,
+    s: float,
+    p_out: np.ndarray,
+    q_out: np.ndarray,
+) -> None:
+    """Both hands at the fraction ``s`` from sample a to sample b, written into ``p_out``
+    (2, 3) and ``q_out`` (2, 4): positions linearly, orientations by slerp, q_a ⊗
+    exp(s · log(q_a⁻¹ q_b)) the short way round (unit quaternions x, y, z, w)."""
+    for h in range(2):
+        for i in range(3):
+            p_out[h, i] = pa[h, i] + s * (pb[h, i] - pa[h, i])
+        ax, ay, az, aw = qa[h, 0], qa[h, 1], qa[h, 2], qa[h, 3]
+        bx, by, bz, bw = qb[h, 0], qb[h, 1], qb[h, 2], qb[h, 3]
+        # r = a⁻¹ ⊗ b
+        x = aw * bx - ax * bw - ay * bz + az * by
+        y = aw * by + ax * bz - ay * bw - az * bx
+        z = aw * bz - ax * by + ay * bx - az * bw
+        w = aw * bw + ax * bx + ay * by + az * bz
+        if w < 0.0:
+            x, y, z, w = -x, -y, -z, -w
+        norm = math.sqrt(x * x + y * y + z * z)
+        half = s * math.atan2(norm, w)  # s · (rotation angle / 2)
+        k = math.sin(half) / norm if norm > 1e-12 else s
+        x, y, z, w = k * x, k * y, k * z, math.cos(half)
+        q_out[h, 0] = aw * x + ax * w + ay * z - az * y
+        q_out[h, 1] = aw * y - ax * z + ay * w + az * x
+        q_out[h, 2] = aw * z + ax * y - ay * x + az * w
+        q_out[h, 3] = aw * w - ax * x - ay * y - az * z
 
 
 def clocked_features(
@@ -546,24 +728,6 @@ def clocked_features(
     width = (config or FeatureConfig()).n_features
     table = np.array(rows) if rows else np.zeros((0, width))
     return np.array(ticks), table, sample_tick
-
-
-def _slerp(a: list[float], b: list[float], s: float) -> list[float]:
-    """a ⊗ exp(s · log(a⁻¹ b)) for unit quaternions (x, y, z, w), the short way round."""
-    ax, ay, az, aw = a
-    x, y, z, w = _relative(a, b)
-    if w < 0.0:
-        x, y, z, w = -x, -y, -z, -w
-    norm = math.sqrt(x * x + y * y + z * z)
-    half = s * math.atan2(norm, w)  # s · (rotation angle / 2)
-    k = math.sin(half) / norm if norm > 1e-12 else s
-    x, y, z, w = k * x, k * y, k * z, math.cos(half)
-    return [
-        aw * x + ax * w + ay * z - az * y,
-        aw * y - ax * z + ay * w + az * x,
-        aw * z + ax * y - ay * x + az * w,
-        aw * w - ax * x - ay * y - az * z,
-    ]
 
 
 def _angle(a: list[float], b: list[float]) -> float:

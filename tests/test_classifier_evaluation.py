@@ -13,7 +13,7 @@ import pytest
 from conftest import random_lstm_weights
 
 from qp_bimanual.actions import ACTION_LABELS, LABEL_INDEX, NULL_LABEL
-from qp_bimanual.classifier import ModelCheckpoint
+from qp_bimanual.classifier import ModelCheckpoint, evaluate
 from qp_bimanual.classifier.dataset import (
     UNLABELLED,
     LabelledSequence,
@@ -233,6 +233,25 @@ def test_sweep_nominal_row_equals_plain_evaluation(ckpt, trajectories, sequences
     assert nominal["core_accuracy_change_points"] == 0.0
     drops = [-r["core_accuracy_change_points"] for r in sweep["points"][1:]]
     assert sweep["worst_drop_points"] == pytest.approx(max(drops))
+
+
+def test_sweep_measures_on_the_recordings_own_time_axis(sequences) -> None:
+    """A decision stream that is exactly invariant to tempo (the same decision at every
+    sample, whatever the speed) scores the nominal figures at time ×2 on the recording's
+    own axis; on the stretched axis, where the 0.25 s change margin covers half as much
+    of the motion, its core accuracy moves (the confound the own axis removes)."""
+    s = sequences[0]
+    truth = s.sample_labels
+    decision = np.roll(truth, 20)  # the truth 0.2 s late: wrong just after each change
+    decision[:20] = truth[0]
+    probabilities = np.eye(len(ACTION_LABELS))[decision]
+    decided = [(decision, probabilities)]
+    nominal = evaluate._metrics([s], decided, 0.0)
+    slow = evaluate._rescaled_time(s, 2.0)
+    own = evaluate._metrics([evaluate._rescaled_time(slow, 0.5)], decided, 0.0)
+    wall = evaluate._metrics([slow], decided, 0.0)
+    assert _headline(own) == pytest.approx(_headline(nominal))
+    assert abs(wall["core_accuracy"] - nominal["core_accuracy"]) > 0.01
 
 
 def test_sweep_bad_input_raises_config_error_naming_the_file(ckpt, trajectories) -> None:

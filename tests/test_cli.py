@@ -199,7 +199,15 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     assert main([*args_ft[:-4], "--weight", f"{tmp_path}=2"]) == 2
     assert "is not one of the --data entries" in capsys.readouterr().err
     assert main([*args_ft[:-4], "--weight", f"{data}=0"]) == 2
+    # moving the model onto the operator clock; the paper set cannot have one
+    moved = tmp_path / "moved.npz"
+    args_clock = ["train", "--data", str(data), "--out", str(moved), "--epochs", "1"]
+    args_clock += ["--init", str(model), "--clock", "operator", "--learning-rate", "1e-3"]
+    assert main([*args_clock, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0
+    assert load_checkpoint(moved).feature_config.clock == "operator"
     capsys.readouterr()
+    assert main([*args, "--features", "paper", "--clock", "operator"]) == 2
+    assert "needs the 'invariant' feature set" in capsys.readouterr().err
     plots = tmp_path / "plots"
     args = ["evaluate-classifier", str(data), "--model", str(model), "--json", "-"]
     assert main([*args, "--plots", str(plots)]) == 0

@@ -21,6 +21,8 @@ from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import (
     INVARIANT_FEATURE_NAMES,
     FeatureConfig,
+    TempoEstimate,
+    _interpolate_hands,
     _world_rotvec,
     clocked_features,
 )
@@ -52,6 +54,27 @@ def test_world_rotation_vector_matches_scipy() -> None:
         np.testing.assert_allclose(got, (b * a.inv()).as_rotvec(), atol=1e-9)
 
 
+def test_resampling_interpolates_like_scipy_slerp() -> None:
+    """The model clock's resampling: positions linear, orientations equal to scipy's
+    Slerp between the two samples (either quaternion cover)."""
+    from scipy.spatial.transform import Slerp
+
+    rng = np.random.default_rng(1)
+    for _ in range(20):
+        qa, qb = (
+            Rotation.random(2, random_state=rng).as_quat(),
+            Rotation.random(2, random_state=rng).as_quat(),
+        )
+        pa, pb = rng.normal(size=(2, 3)), rng.normal(size=(2, 3))
+        s = float(rng.uniform())
+        p, q = np.empty((2, 3)), np.empty((2, 4))
+        _interpolate_hands(pa, qa, pb, qb, s, p, q)
+        np.testing.assert_allclose(p, pa + s * (pb - pa), atol=1e-12)
+        for h in range(2):
+            ref = Slerp([0.0, 1.0], Rotation.from_quat([qa[h], qb[h]]))([s]).as_quat()[0]
+            assert min(np.abs(ref - q[h]).max(), np.abs(ref + q[h]).max()) < 1e-9
+
+
 def test_invariant_rows_are_unchanged_by_scaling_the_operator() -> None:
     """Positions ×0.5 and ×2 leave every invariant row unchanged once the priors are
     forgotten (after the scale time), to within 0.02 on the median row difference; the
@@ -66,6 +89,91 @@ def test_invariant_rows_are_unchanged_by_scaling_the_operator() -> None:
         paper = _rows(transform_trajectory(trajectory, position_scale=k), FeatureConfig())
         ratio = paper[late, 0] / _rows(trajectory, FeatureConfig())[late, 0]
         np.testing.assert_allclose(ratio, k, rtol=1e-9)
+
+
+OPERATOR_CLOCK = FeatureConfig(feature_set="invariant", clock="operator")
+
+
+def _ticks_on_own_axis(trajectory, config: FeatureConfig, k: float):
+    """(tick times mapped back to the recording's own time axis, rows) of the recording
+    replayed at time ×k."""
+    x = transform_trajectory(trajectory, time_scale=k)
+    t, rows, _ = clocked_features(x.t, x.position, x.quaternion, 100.0, config, x.valid)
+    return trajectory.t[0] + (t - trajectory.t[0]) / k, rows
+
+
+def test_operator_clock_makes_rows_invariant_to_tempo() -> None:
+    """Replayed at half and at double speed, a recording gives (after 30 s, once the
+    tempo estimate has settled) rows within 0.025 of the nominal ones at the same point
+    of the motion on the operator clock (median over ticks and rows); on the wall clock
+    they differ by more than twice as much (negative control: the filters and the LSTM's
+    per-tick view then depend on the tempo)."""
+    trajectory = _operator(60.0)
+    for config, bound in ((OPERATOR_CLOCK, 0.025), (INVARIANT, None)):
+        t1, r1 = _ticks_on_own_axis(trajectory, config, 1.0)
+        late = t1 > trajectory.t[0] + 30.0
+        for k in (0.5, 2.0):
+            tk, rk = _ticks_on_own_axis(trajectory, config, k)
+            j = np.clip(np.searchsorted(tk, t1[late]), 0, len(tk) - 1)
+            difference = float(np.median(np.abs(rk[j] - r1[late])))
+            if bound is not None:
+                assert difference < bound, (k, difference)
+            else:
+                assert difference > 2 * 0.025, (k, difference)
+
+
+def _rho(trajectory, time_scale: float = 1.0, position_scale: float = 1.0) -> np.ndarray:
+    x = transform_trajectory(trajectory, position_scale=position_scale, time_scale=time_scale)
+    estimate = TempoEstimate(OPERATOR_CLOCK)
+    return np.array([estimate.update(x.t[i], x.position[i]) for i in range(len(x.t))])
+
+
+def test_tempo_estimate_scales_with_time_not_with_size_and_is_clipped() -> None:
+    """ρ of a recording replayed at half speed is half its nominal ρ (median ratio over
+    the second half within 10 %), positions ×2 leave it unchanged, and it stays within
+    [1 / range, range]: a pair that never moves ends exactly at the lower clip."""
+    trajectory = _operator(60.0)
+    nominal = _rho(trajectory)
+    half = len(nominal) // 2
+    slow = _rho(trajectory, time_scale=2.0)  # (slower, so clear of the upper clip)
+    assert np.median(nominal[half:] / slow[half:]) == pytest.approx(2.0, rel=0.1)
+    np.testing.assert_allclose(_rho(trajectory, position_scale=2.0), nominal, rtol=1e-9)
+    limit = OPERATOR_CLOCK.tempo_range
+    assert np.all((nominal >= 1.0 / limit) & (nominal <= limit))
+    n = 2000  # 20 s at 100 Hz
+    still = np.zeros((n, 2, 3))
+    still[:, 0], still[:, 1] = [0.4, 0.2, 1.0], [0.4, -0.2, 1.0]
+    estimate = TempoEstimate(OPERATOR_CLOCK)
+    rho = [estimate.update(i / 100.0, still[i]) for i in range(n)]
+    assert rho[0] == 1.0 and rho[-1] == 1.0 / limit
+    # after a restart (a tracker jump) a 0.35 m step is not read as speed
+    estimate = TempoEstimate(OPERATOR_CLOCK)
+    x = transform_trajectory(trajectory)
+    for i in range(1000):
+        estimate.update(x.t[i], x.position[i])
+    before = estimate.rho
+    estimate.restart()
+    estimate.update(x.t[1000], x.position[1000] + 0.35)
+    assert estimate.rho == before
+    assert estimate.update(x.t[1001], x.position[1001] + 0.35) == pytest.approx(before, rel=0.01)
+
+
+def test_clock_settings_are_validated_and_old_blocks_mean_the_wall_clock() -> None:
+    """An unknown clock, the operator clock on the paper set and a tempo range below 1 are
+    refused naming the field; a features block without a clock (model files before it)
+    is the wall clock."""
+    for kwargs, message in (
+        ({"feature_set": "invariant", "clock": "tempo"}, "clock must be one of"),
+        ({"clock": "operator"}, "needs the 'invariant' feature set"),
+        ({"feature_set": "invariant", "tempo_range": 0.5}, "tempo_range must be >= 1"),
+        ({"feature_set": "invariant", "tempo_reference": 0.0}, "tempo_reference must be > 0"),
+    ):
+        with pytest.raises(ConfigError, match=message):
+            FeatureConfig(**kwargs)
+    block = INVARIANT.to_dict()
+    for key in ("clock", "tempo_reference", "tempo_range"):
+        block.pop(key)
+    assert FeatureConfig.from_dict(block) == INVARIANT and INVARIANT.clock == "wall"
 
 
 def test_a_truly_still_hand_reads_exactly_still() -> None:
@@ -235,6 +343,8 @@ def test_model_files_describe_their_features_and_reject_bad_blocks(tmp_path) -> 
     np.savez(tmp_path / "v1.npz", **contents)
     v1 = load_checkpoint(tmp_path / "v1.npz")
     assert v1.feature_config.feature_set == "paper" and v1.temperature == 1.0
+    clocked = _checkpoint(OPERATOR_CLOCK).save(tmp_path / "operator.npz")
+    assert load_checkpoint(clocked).feature_config.clock == "operator"
 
 
 def test_temperature_is_folded_into_the_head_exactly() -> None:

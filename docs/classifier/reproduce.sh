@@ -125,3 +125,41 @@ qp-bimanual evaluate-classifier --model model_ABCS.npz scen_cl --sweep \
 qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm \
   --model model_noBF.npz --json "$DOCS/round3_noBF_breakfast_mirror0.2.json" \
   > "$DOCS/round3_noBF_breakfast_mirror0.2.md"
+
+# 7. Fourth round: the operator clock (not the shipped model). The sweep files of step 6
+#    are now measured on each recording's own time axis (the stretched axis is each
+#    row's "wall_time"). The shipped model moved onto the operator clock (tempo_reference
+#    0.28/s, the default) and fine-tuned like model_ABCS. (The r0 = 0.55/s variant of the
+#    notes was made the same way from a copy of model_ABCS.npz whose features block had
+#    "clock": "operator", "tempo_reference": 0.55.)
+R4="$DOCS/round4"
+mkdir -p "$R4"
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 --init model_ABCS.npz --clock operator --loss ce --epochs 5 \
+  --learning-rate 1e-3 --augment 1 --out model_ABCS_op.npz
+for f in B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS.npz ${f}_test --sweep --json "$R4/shipped_on_${f}_sweep.json"
+  qp-bimanual evaluate-classifier --model model_ABCS_op.npz ${f}_test --sweep \
+    --json "$R4/operator_clock_on_${f}_sweep.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS.npz scen_cl --sweep --json "$R4/shipped_on_scenarios_sweep.json"
+for f in A B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS_op.npz ${f}_test --json "$R4/operator_clock_on_$f.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS_op.npz scen_cl --by-file --sweep \
+  --json "$R4/operator_clock_on_scenarios.json"
+for n in trash_bin open_bottle plates cups breakfast; do
+  qp-bimanual evaluate-classifier --model model_ABCS_op.npz scen_cl/${n}_*.csv --json "$R4/operator_clock_on_$n.json"
+done
+for ho in "" --hold-onset; do
+  qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm $ho \
+    --model model_ABCS_op.npz --json "$R4/operator_clock_breakfast_mirror0.2${ho:+_hold_onset}.json" \
+    > "$R4/operator_clock_breakfast_mirror0.2${ho:+_hold_onset}.md"
+done
+# the populations' ablation (the folders made by docs/study/populations/reproduce.sh)
+bash "$DOCS/../study/populations/reproduce.sh" populations
+( cd populations && qp-bimanual ablate A_tremor B C CL --model ../model_ABCS_op.npz \
+    --json "$R4/operator_clock_ablation_populations.json" > "$R4/operator_clock_ablation_populations.md" || true )
+# the classify stage, shipped and operator-clock model (bench takes the shipped file):
+# qp-bimanual bench --ticks 2000 --robots qpb-torso, once with each model in place of
+# qp_bimanual/classifier/models/action_lstm.npz (round4/bench_*.json)

@@ -89,8 +89,11 @@ def sequence_from_trajectory(
     """Features on the ``rate_hz`` model clock and label indices of one recording."""
     name = name or str(trajectory.path or "trajectory")
     # at most MAX_TICKS model-clock steps: a file spanning 1e6 s is refused, not allocated
+    # (an operator clock runs up to tempo_range times faster than the wall)
+    config = feature_config or FeatureConfig()
+    fastest = config.tempo_range if config.clock == "operator" else 1.0
     tick_count(
-        trajectory.duration,
+        trajectory.duration * fastest,
         1.0 / rate_hz,
         lambda problem: TrajectoryFileError(name, f"{problem} (model clock {rate_hz:g} Hz)"),
         "split the recording",

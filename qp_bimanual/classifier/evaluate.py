@@ -29,6 +29,7 @@ Every decision and probability comes from :func:`decide_with_probabilities`.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -419,9 +420,17 @@ def evaluate_sweep(
     features, as in evaluation). Each row: core accuracy, macro-F1, onset latency median
     [ms], false switches per minute and ``core_accuracy_change_points`` = 100 (acc −
     acc_nominal); ``worst_drop_points`` = max over the other points of 100 (acc_nominal −
-    acc) (positive: a loss), ``worst_point`` the point giving it. Bad input (no labels,
-    unknown labels, too little data at a point) raises
-    :class:`~qp_bimanual.errors.ConfigError` naming the file (:func:`check_sweep_input`)."""
+    acc) (positive: a loss), ``worst_point`` the point giving it.
+
+    The metrics are measured on the recording's own time axis, t = t₀ + (t' − t₀) / k:
+    the change margin, the response window, latencies and minutes mean the same part of
+    the same motion at every point, so a classifier that is exactly invariant to tempo
+    scores exactly the nominal figures. On the stretched axis (``wall_time`` in each
+    row: what a clock beside the person reads) a fixed 0.25 s margin around each change
+    would cover half as much of the motion at time ×2, counting samples that are
+    excluded at nominal. Bad input (no labels, unknown labels, too little data at a
+    point) raises :class:`~qp_bimanual.errors.ConfigError` naming the file
+    (:func:`check_sweep_input`)."""
     if len(trajectories) != len(operators):
         raise ConfigError(f"sweep: {len(trajectories)} recordings but {len(operators)} operators")
     check_sweep_input(trajectories)
@@ -437,7 +446,10 @@ def evaluate_sweep(
             )
             for i, (trajectory, operator) in enumerate(zip(trajectories, operators))
         ]
-        m = evaluate_sequences(checkpoint, sequences, switch_margin)
+        decided = _decide_all(checkpoint, sequences, switch_margin)
+        own_axis = [_rescaled_time(s, 1.0 / time_scale) for s in sequences]
+        m = _metrics(own_axis, decided, switch_margin)
+        wall = m if time_scale == 1.0 else _metrics(sequences, decided, switch_margin)
         rows.append(
             {
                 "point": point,
@@ -447,11 +459,18 @@ def evaluate_sweep(
                 "macro_f1": m["macro_f1"],
                 "onset_latency_median_ms": m["onset_latency_ms"]["median"],
                 "false_switches_per_min": m["false_switches_per_min"],
+                "wall_time": {
+                    "core_accuracy": wall["core_accuracy"],
+                    "onset_latency_median_ms": wall["onset_latency_ms"]["median"],
+                    "false_switches_per_min": wall["false_switches_per_min"],
+                },
             }
         )
     nominal = rows[0]["core_accuracy"]
     for row in rows:
         row["core_accuracy_change_points"] = 100.0 * (row["core_accuracy"] - nominal)
+        wall = row["wall_time"]
+        wall["core_accuracy_change_points"] = 100.0 * (wall["core_accuracy"] - nominal)
     worst = min(rows[1:], key=lambda r: r["core_accuracy_change_points"])
     return {
         "switch_margin": switch_margin,
@@ -460,6 +479,14 @@ def evaluate_sweep(
         "worst_drop_points": -worst["core_accuracy_change_points"],
         "worst_point": worst["point"],
     }
+
+
+def _rescaled_time(s: LabelledSequence, k: float) -> LabelledSequence:
+    """``s`` with its tick and sample times mapped t₀ + k (t − t₀) (t₀: its first sample)."""
+    if k == 1.0 or len(s.sample_t) == 0:
+        return s
+    t0 = s.sample_t[0]
+    return dataclasses.replace(s, t=t0 + k * (s.t - t0), sample_t=t0 + k * (s.sample_t - t0))
 
 
 # markdown table columns: (header, row key, decimals; None = as text, "+" = signed 1 decimal)
@@ -480,6 +507,7 @@ _SWEEP_COLUMNS = (
     ("macro-F1", "macro_f1", 3),
     ("onset median [ms]", "onset_latency_median_ms", 0),
     ("false switches/min", "false_switches_per_min", 2),
+    ("Δ on the wall axis [points]", "wall_change_points", "+"),
 )
 
 
@@ -506,8 +534,12 @@ def by_file_table(rows: Sequence[dict]) -> str:
 
 def sweep_table(sweep: dict) -> str:
     """The :func:`evaluate_sweep` points as a markdown table, the worst drop below."""
+    rows = [
+        {**row, "wall_change_points": row["wall_time"]["core_accuracy_change_points"]}
+        for row in sweep["points"]
+    ]
     return (
-        f"{_markdown(_SWEEP_COLUMNS, sweep['points'])}\n\nworst core-accuracy drop from "
+        f"{_markdown(_SWEEP_COLUMNS, rows)}\n\nworst core-accuracy drop from "
         f"nominal: {sweep['worst_drop_points']:.1f} points ({sweep['worst_point']})"
     )
 

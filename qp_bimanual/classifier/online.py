@@ -58,7 +58,7 @@ class ActionClassifier:
         """Restart the feature stream (filters, velocity history, model clock) at the next
         valid sample, keeping the LSTM state and the vote: after a tracker jump or lost
         tracking the hands' motion across the gap is not motion."""
-        self._clock.reset()
+        self._clock.restart()
 
     def update(self, frame: HandFrame) -> tuple[str, np.ndarray]:
         """(label, voted probabilities (C,)) in force after the hand sample ``frame``
