@@ -160,6 +160,18 @@ done
 bash "$DOCS/../study/populations/reproduce.sh" populations
 ( cd populations && qp-bimanual ablate A_tremor B C CL --model ../model_ABCS_op.npz \
     --json "$R4/operator_clock_ablation_populations.json" > "$R4/operator_clock_ablation_populations.md" || true )
+# the same model with its vote window doubled (the model file's "window": 30 -> 60 ticks)
+python -c "import dataclasses as d; from qp_bimanual.classifier import load_checkpoint as l
+c = l('model_ABCS_op.npz'); d.replace(c, window=2 * c.window).save('model_ABCS_op_w60.npz')"
+for f in A B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS_op_w60.npz ${f}_test \
+    --json "$R4/operator_clock_window60_on_$f.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS_op_w60.npz scen_cl --sweep \
+  --json "$R4/operator_clock_window60_on_scenarios_sweep.json"
+( cd populations && qp-bimanual ablate A_tremor B C CL --model ../model_ABCS_op_w60.npz \
+    --json "$R4/operator_clock_window60_ablation_populations.json" \
+    > "$R4/operator_clock_window60_ablation_populations.md" || true )
 # the classify stage, shipped and operator-clock model (bench takes the shipped file):
 # qp-bimanual bench --ticks 2000 --robots qpb-torso, once with each model in place of
 # qp_bimanual/classifier/models/action_lstm.npz (round4/bench_*.json)
