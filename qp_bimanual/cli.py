@@ -636,10 +636,11 @@ def cmd_train(args: argparse.Namespace) -> int:
 
         initial = load_checkpoint(args.init)
         if args.clock is not None:  # moving a trained model onto the other clock
-            initial = dataclasses.replace(
-                initial,
-                feature_config=dataclasses.replace(initial.feature_config, clock=args.clock),
-            )
+            try:
+                moved = dataclasses.replace(initial.feature_config, clock=args.clock)
+            except ConfigError as exc:
+                raise ConfigError(f"--clock {args.clock} with --init {args.init}: {exc}") from None
+            initial = dataclasses.replace(initial, feature_config=moved)
         feature_config = initial.feature_config
         rate_hz = initial.rate_hz
     else:

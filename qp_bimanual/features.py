@@ -30,7 +30,7 @@ import numpy as np
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import quat_angle_between, quat_conjugate, quat_exp, quat_log
 from qp_bimanual.geometry import quat_multiply as _qmul
-from qp_bimanual.hands import HandFrame, Side
+from qp_bimanual.hands import WORKSPACE_BOUND, HandFrame, Side
 from qp_bimanual.jit import kernel
 
 FEATURE_NAMES: tuple[str, ...] = (
@@ -503,6 +503,7 @@ class TempoEstimate:
         c = config
         self._settings = np.array(
             [c.slow_filter_time, c.scale_time, c.prior_time, c.tempo_reference, c.tempo_range]
+            + [WORKSPACE_BOUND]
         )
         self.reset()
 
@@ -526,7 +527,9 @@ class TempoEstimate:
         return float(self._state[5])
 
     def update(self, t: float, position: np.ndarray) -> float:
-        """ρ after the valid sample at wall time ``t`` [s], positions (2, 3) [m]."""
+        """ρ after the valid sample at wall time ``t`` [s], positions (2, 3) [m]. A sample
+        with a non-finite position or one beyond :data:`~qp_bimanual.hands.WORKSPACE_BOUND`
+        leaves ρ and the scales as they are (the clock never stalls on one)."""
         _tempo_step(float(t), position, self._settings, self._state, self._p_prev, self._filters)
         return float(self._state[5])
 
@@ -543,7 +546,14 @@ def _tempo_step(
     """:meth:`TempoEstimate.update`, compiled: advances ``state``, the last sample and
     ``filters`` in place."""
     slow_filter_time, scale_time, prior_time = settings[0], settings[1], settings[2]
-    reference, limit = settings[3], settings[4]
+    reference, limit, bound = settings[3], settings[4], settings[5]
+    for side in range(2):
+        for i in range(3):
+            if not abs(p[side, i]) <= bound:  # non-finite or absurd: no tempo evidence,
+                if state[0] != 0.0:  # and the next sample restarts the velocity history
+                    state[0] = 2.0
+                    filters[:, :, :] = 0.0
+                return
     distance = max(_distance(p[0], p[1]), 1e-9)
     if state[0] == 0.0:
         state[0], state[1], state[2] = 1.0, t, t

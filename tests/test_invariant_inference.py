@@ -20,6 +20,7 @@ from qp_bimanual.classifier.train import fit_temperature, with_temperature
 from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import (
     INVARIANT_FEATURE_NAMES,
+    ClockedFeatureStream,
     FeatureConfig,
     TempoEstimate,
     _interpolate_hands,
@@ -156,6 +157,28 @@ def test_tempo_estimate_scales_with_time_not_with_size_and_is_clipped() -> None:
     estimate.update(x.t[1000], x.position[1000] + 0.35)
     assert estimate.rho == before
     assert estimate.update(x.t[1001], x.position[1001] + 0.35) == pytest.approx(before, rel=0.01)
+
+
+def test_operator_clock_survives_absurd_samples() -> None:
+    """A sample with NaN, 1e308 or a position beyond the workspace bound leaves ρ as it
+    was and the clock keeps ticking (before the guard, one such sample made ρ NaN and
+    stopped the clock for good)."""
+    trajectory = _operator(10.0)
+    for bad in (np.nan, 1e308, 50.0):
+        stream = ClockedFeatureStream(100.0, OPERATOR_CLOCK)
+        ticks_after = 0
+        for i in range(len(trajectory.t)):
+            p = trajectory.position[i].copy()
+            if i == 500:
+                rho = stream.tempo.rho
+                p[0] = bad
+            out = stream.update_arrays(trajectory.t[i], p, trajectory.quaternion[i])
+            if i == 500:
+                assert stream.tempo.rho == rho
+            if i > 500:
+                ticks_after += len(out)
+        assert np.isfinite(stream.tempo.rho)
+        assert ticks_after > 0.5 * 100 * (trajectory.t[-1] - trajectory.t[501]) * stream.tempo.rho
 
 
 def test_clock_settings_are_validated_and_old_blocks_mean_the_wall_clock() -> None:
