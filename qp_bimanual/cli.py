@@ -643,11 +643,13 @@ def cmd_train(args: argparse.Namespace) -> int:
             initial = dataclasses.replace(initial, feature_config=moved)
         feature_config = initial.feature_config
         rate_hz = initial.rate_hz
+        vote_floor = initial.vote_floor_s if args.vote_floor is None else args.vote_floor
     else:
         feature_config = FeatureConfig(
             args.dominant, feature_set=args.features, clock=args.clock or "wall"
         )
         rate_hz = args.rate
+        vote_floor = args.vote_floor or 0.0
     augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
     weights = _data_weights(args.weight, args.data)
     trajectories = {
@@ -681,6 +683,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         loss=args.loss,
         seed=args.seed,
         rate_hz=rate_hz,
+        vote_floor_seconds=vote_floor,
         threads=args.threads,
         learning_rate=args.learning_rate,
     )
@@ -1005,7 +1008,13 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--data", nargs="+", required=True, help="labelled files or folders")
     tr.add_argument("--out", required=True, help="model file to write (.npz)")
     tr.add_argument("--epochs", type=_integer(1, MAX_EPOCHS), default=50)
-    tr.add_argument("--loss", choices=("mse", "ce"), default="mse", help="default mse (paper)")
+    tr.add_argument(
+        "--loss",
+        choices=("mse", "ce", "vote"),
+        default="mse",
+        help="per-step squared error (default, paper), per-step cross-entropy, or the "
+        "cross-entropy of the plurality vote (what is decided on)",
+    )
     tr.add_argument("--seed", type=_SEED, default=0)
     tr.add_argument("--dominant", choices=("right", "left"), default="right")
     tr.add_argument(
@@ -1020,6 +1029,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="what the model clock counts: wall seconds (default for a new model) or "
         "operator time, scaled by the person's estimated tempo (invariant features only; "
         "with --init it moves the initial model onto that clock)",
+    )
+    tr.add_argument(
+        "--vote-floor",
+        type=_number(0.0, 10.0),
+        metavar="SECONDS",
+        help="the vote also covers every tick of this much wall time (default 0: exactly "
+        "the vote window's ticks; with --init, the initial model's); on the operator clock "
+        "0.3 keeps a fast person's decisions from settling sooner than on the wall clock",
     )
     tr.add_argument(
         "--augment",

@@ -23,8 +23,11 @@ from qp_bimanual.errors import ConfigError, ModelFileError
 from qp_bimanual.features import N_FEATURES, FeatureConfig
 
 
-def _random_checkpoint(seed: int = 0, window: int = 25) -> ModelCheckpoint:
-    f = N_FEATURES
+def _random_checkpoint(
+    seed: int = 0, window: int = 25, config: FeatureConfig | None = None, vote_floor_s: float = 0.0
+) -> ModelCheckpoint:
+    config = config or FeatureConfig("left")
+    f = config.n_features
     weights = random_lstm_weights(seed, f)
     rng = np.random.default_rng(seed + 1)
     return ModelCheckpoint(
@@ -32,7 +35,8 @@ def _random_checkpoint(seed: int = 0, window: int = 25) -> ModelCheckpoint:
         feature_mean=rng.normal(0, 0.1, f),
         feature_std=rng.uniform(0.5, 2.0, f),
         window=window,
-        feature_config=FeatureConfig("left"),
+        vote_floor_s=vote_floor_s,
+        feature_config=config,
         train_config={"epochs": 3},
         metrics={"core_accuracy": 0.5},
     )
@@ -77,18 +81,25 @@ def test_online_steps_equal_whole_sequence_inference() -> None:
             assert label == ACTION_LABELS[decisions[k]]
             np.testing.assert_allclose(probabilities, voted[k], rtol=0, atol=1e-15)
     assert len(set(decisions.tolist())) > 1  # the test data does exercise several classes
+    with pytest.raises(ConfigError, match="feature row of 6 values"):
+        online.step(rows[0, :4])
 
 
-@pytest.mark.parametrize("rate", [50.0, 120.0])
-def test_online_update_equals_batch_decisions_at_any_input_rate(rate: float) -> None:
+@pytest.mark.parametrize(
+    ("rate", "clock"), [(50.0, "wall"), (120.0, "wall"), (50.0, "operator"), (120.0, "operator")]
+)
+def test_online_update_equals_batch_decisions_at_any_input_rate(rate: float, clock: str) -> None:
     """ActionClassifier.update, one hand sample at a time at 50 or 120 Hz (with dropped
     samples), gives at every sample the decision that evaluate.decide gives for the
-    recording resampled onto the model clock."""
+    recording resampled onto the model clock (the operator clock with a floored vote,
+    too)."""
     from qp_bimanual.classifier.dataset import sequence_from_trajectory
     from qp_bimanual.classifier.evaluate import decide
     from qp_bimanual.operators import GeneratorConfig, OperatorStyle, SimulatedOperator
 
-    ckpt = _random_checkpoint(window=5)
+    config = FeatureConfig("left", feature_set="invariant", clock=clock)
+    floor = 0.08 if clock == "operator" else 0.0  # [s] more than ω = 5 ticks at 100 Hz
+    ckpt = _random_checkpoint(window=5, config=config, vote_floor_s=floor)
     style = OperatorStyle.sample(np.random.default_rng(7), GeneratorConfig())
     trajectory = SimulatedOperator(style, 7).generate(8.0, rate, drop_probability=0.05)
     sequence = sequence_from_trajectory(trajectory, "op", ckpt.rate_hz, ckpt.feature_config)
@@ -139,8 +150,9 @@ def test_vote_is_the_mean_of_the_last_window_outputs() -> None:
 
 
 def test_checkpoint_round_trip(tmp_path) -> None:
-    """Saving and loading keeps weights, statistics, ω, handedness, configs and metrics."""
-    ckpt = _random_checkpoint()
+    """Saving and loading keeps weights, statistics, ω and its floor, handedness, configs
+    and metrics."""
+    ckpt = _random_checkpoint(vote_floor_s=0.4)
     path = ckpt.save(tmp_path / "model")
     assert path.suffix == ".npz"
     loaded = load_checkpoint(path)
@@ -149,6 +161,7 @@ def test_checkpoint_round_trip(tmp_path) -> None:
     np.testing.assert_array_equal(loaded.feature_mean, ckpt.feature_mean)
     np.testing.assert_array_equal(loaded.feature_std, ckpt.feature_std)
     assert loaded.window == ckpt.window and loaded.labels == ACTION_LABELS
+    assert loaded.vote_floor_s == 0.4 and loaded.vote_max_span == 41  # 0.4 s at 100 Hz, + 1
     assert loaded.feature_config == FeatureConfig("left")
     assert loaded.train_config == {"epochs": 3} and loaded.metrics == {"core_accuracy": 0.5}
 
@@ -188,4 +201,61 @@ def test_bad_model_files_fail_clearly(tmp_path) -> None:
     header["labels"] = list(reversed(ACTION_LABELS))
     with pytest.raises(ModelFileError, match="labels"):
         load_checkpoint(_rewrite(good, tmp_path, header=np.array(json.dumps(header))))
+    for floor in ("0.3", -0.1, 1e9):  # not a number, negative, beyond 10,000 ticks
+        header = json.loads(str(np.load(good)["header"]))
+        header["vote_floor_s"] = floor
+        with pytest.raises(ModelFileError, match="vote_floor_s"):
+            load_checkpoint(_rewrite(good, tmp_path, header=np.array(json.dumps(header))))
+    header.pop("vote_floor_s")  # files written before the floor: none
+    assert (
+        load_checkpoint(_rewrite(good, tmp_path, header=np.array(json.dumps(header)))).vote_floor_s
+        == 0
+    )
     assert CHECKPOINT_FORMAT in str(np.load(good)["header"])
+
+
+def _floored_reference(p: np.ndarray, t: np.ndarray, window: int, floor_s: float) -> np.ndarray:
+    """The floored vote by its definition: the mean over the last ω steps or over every
+    step with t_j > t_k − floor, whichever holds more."""
+    out = np.empty_like(p)
+    for k in range(len(p)):
+        recent = np.count_nonzero(t[: k + 1] > t[k] - floor_s)
+        span = max(min(k + 1, window), recent)
+        out[k] = p[k + 1 - span : k + 1].mean(axis=0)
+    return out
+
+
+def test_floored_vote_spans_the_wall_time_floor_whatever_the_tick_rate() -> None:
+    """With a floor the vote covers every tick of the last floor seconds (checked
+    against its definition on jittered ticks); a class change in the per-step outputs
+    then takes over the vote after the same wall time at ρ = 1 and ρ = 3 (ticks three
+    times as dense), where the plain ω-tick vote (the control) settles three times
+    sooner at ρ = 3; the floor is validated."""
+    from qp_bimanual.classifier.lstm import VoteWindow, vote
+
+    rng = np.random.default_rng(5)
+    p = rng.dirichlet(np.ones(7), 300)
+    t = np.cumsum(rng.uniform(0.002, 0.012, 300))
+    np.testing.assert_allclose(
+        vote(p, 10, t, 0.1, 200), _floored_reference(p, t, 10, 0.1), atol=1e-14
+    )
+    np.testing.assert_allclose(vote(p, 10, t, 0.0), vote(p, 10), atol=0)  # no floor: ω ticks
+
+    period, window = 0.01, 30  # [s], ticks: a 0.3 s floor
+    settle = {}
+    for rho in (1.0, 3.0):
+        n = int(4.0 * rho / period)
+        ticks = np.arange(n) * period / rho  # wall times of the operator-clock ticks
+        step_outputs = np.zeros((n, 7))
+        change = ticks >= 2.0  # class 1 until 2 s, class 4 after
+        step_outputs[~change, 1] = step_outputs[change, 4] = 1.0
+        for floor, name in ((window * period, "floored"), (0.0, "plain")):
+            voted = vote(step_outputs, window, ticks, floor, int(3 * window) + 1)
+            settle[name, rho] = ticks[np.argmax(voted.argmax(axis=1) == 4)] - 2.0
+    assert settle["floored", 3.0] == pytest.approx(settle["floored", 1.0], abs=0.011)
+    assert settle["floored", 1.0] == pytest.approx(0.15, abs=0.011)  # half the 0.3 s floor
+    assert settle["plain", 3.0] < 0.4 * settle["plain", 1.0]
+    with pytest.raises(ConfigError, match="vote floor"):
+        VoteWindow(5, 7, floor_s=-1.0)
+    with pytest.raises(ConfigError, match="max_span"):
+        VoteWindow(5, 7, floor_s=0.1)

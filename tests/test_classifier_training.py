@@ -91,6 +91,26 @@ def test_tiny_training_run_learns_above_chance() -> None:
     assert checkpoint.metrics["validation_operators"] == sorted({s.operator for s in val})
 
 
+def test_vote_loss_is_the_votes_negative_log_likelihood() -> None:
+    """The "vote" loss equals −log of the plurality vote's probability of the label
+    (the NumPy vote of the softmax, ω steps, fewer at a chunk's start), averaged over the
+    labelled steps only."""
+    torch = pytest.importorskip("torch")
+    from qp_bimanual.classifier.lstm import vote
+    from qp_bimanual.classifier.train import _vote_loss
+
+    generator = torch.Generator().manual_seed(0)
+    logits = torch.randn(3, 40, 7, generator=generator, dtype=torch.float64)
+    target = torch.randint(0, 7, (3, 40), generator=generator)
+    mask = torch.rand(3, 40, generator=generator) > 0.3
+    p = torch.softmax(logits, -1).numpy()
+    expected = np.mean(
+        [-np.log(vote(p[b], 8)[t, target[b, t]]) for b in range(3) for t in range(40) if mask[b, t]]
+    )
+    assert float(_vote_loss(torch, logits, target, mask, 8)) == pytest.approx(expected, rel=1e-12)
+    assert TrainConfig(loss="vote").loss == "vote"
+
+
 @pytest.mark.parametrize(
     ("family", "rate"), [("a", 100.0), ("a", 50.0), ("b", 100.0), ("c", 100.0)]
 )

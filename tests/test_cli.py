@@ -203,8 +203,15 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     moved = tmp_path / "moved.npz"
     args_clock = ["train", "--data", str(data), "--out", str(moved), "--epochs", "1"]
     args_clock += ["--init", str(model), "--clock", "operator", "--learning-rate", "1e-3"]
-    assert main([*args_clock, "--validation-fraction", "0.2", "--test-fraction", "0.2"]) == 0
+    split = ["--validation-fraction", "0.2", "--test-fraction", "0.2"]
+    assert main([*args_clock, *split, "--vote-floor", "0.3", "--loss", "vote"]) == 0
     assert load_checkpoint(moved).feature_config.clock == "operator"
+    assert load_checkpoint(moved).vote_floor_s == 0.3
+    again = tmp_path / "again.npz"  # fine-tuning keeps the initial model's floor
+    args_again = ["train", "--data", str(data), "--out", str(again), "--epochs", "1"]
+    assert main([*args_again, "--init", str(moved), *split]) == 0
+    assert load_checkpoint(again).vote_floor_s == 0.3
+    assert main([*args_again, "--vote-floor", "-1"]) == 2
     capsys.readouterr()
     assert main([*args, "--features", "paper", "--clock", "operator"]) == 2
     assert "needs the 'invariant' feature set" in capsys.readouterr().err

@@ -364,7 +364,7 @@ def test_a_frame_claiming_nan_is_valid_neither_raises_nor_freezes(default_robot)
         assert np.all(np.isfinite(command.q))
         assert command.diagnostics.invalid_hands[k % 2]
     np.testing.assert_allclose(controller.retargeter.T_world_goal, goal, atol=1e-12)
-    assert np.all(np.isfinite(classifier._h)) and np.all(np.isfinite(classifier._c))
+    assert np.all(np.isfinite(classifier._model.h)) and np.all(np.isfinite(classifier._model.c))
     moved = REST_HANDS + np.array([0.02, 0.0, 0.0])
     for k in range(90, 150):
         command = controller.step(hand_frame(k * DT, moved))
@@ -547,7 +547,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs and what
     the docstrings state)."""
     from qp_bimanual.backends.qp import _collision_half_spaces, _half_spaces
-    from qp_bimanual.classifier.lstm import _lstm_step, _vote_push
+    from qp_bimanual.classifier.lstm import _lstm_step, _online_tick, _vote_push
     from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
     from qp_bimanual.geometry import mapped_pose, pose_errors
     from qp_bimanual.safety import (
@@ -623,7 +623,14 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     ]
     # kernels that advance a state in place: results and the arrays they changed
     ring, total = rng.uniform(0, 1, (5, 7)), rng.uniform(0, 3, 7)
-    calls.append((_vote_push, (ring, total, 8, rng.uniform(0, 1, 7))))
+    times = np.arange(5) * 0.1
+    calls.append((_vote_push, (ring, times, total, 8, 5, 0.0, rng.uniform(0, 1, 7), 0.8)))
+    ring, times = rng.uniform(0, 1, (9, 7)), np.arange(9) * 0.1
+    calls.append((_vote_push, (ring, times, total, 12, 3, 0.45, rng.uniform(0, 1, 7), 1.25)))
+    weights = [rng.normal(0, 0.5, s) for s in lstm_shapes]
+    scale = (rng.normal(0, 1, 6), rng.uniform(0.5, 2, 6), rng.normal(0, 1, 6))  # mean, std, row
+    state = (rng.normal(0, 1, 5), rng.normal(0, 1, 5), ring, times, total, 12, 3, 0.45, 1.25)
+    calls.append((_online_tick, (*weights, *scale, *state)))
     poses = np.array([pose, np.eye(4), pose @ pose])
     calls.append((pose_errors, (poses, poses[::-1].copy())))
     calls.append((mapped_pose, (pose, rng.normal(0, 1, 3), axis, 1.3, pose.T.copy(), np.eye(4))))

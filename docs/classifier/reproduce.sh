@@ -175,3 +175,44 @@ qp-bimanual evaluate-classifier --model model_ABCS_op_w60.npz scen_cl --sweep \
 # the classify stage, shipped and operator-clock model (bench takes the shipped file):
 # qp-bimanual bench --ticks 2000 --robots qpb-torso, once with each model in place of
 # qp_bimanual/classifier/models/action_lstm.npz (round4/bench_*.json)
+# 8. The operator-clock model with a wall-time floor on its vote (0.15 s and 0.3 s, the
+#    wall clock's 30 ticks): the model file's "vote_floor_s" set, nothing retrained.
+for floor in 0.15 0.3; do
+  python -c "import dataclasses as d; from qp_bimanual.classifier import load_checkpoint as l
+c = l('model_ABCS_op.npz'); d.replace(c, vote_floor_s=$floor).save('model_ABCS_op_floor$floor.npz')"
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model model_ABCS_op_floor$floor.npz ${f}_test \
+      --json "$R4/operator_clock_floor${floor}_on_$f.json"
+  done
+  qp-bimanual evaluate-classifier --model model_ABCS_op_floor$floor.npz scen_cl --by-file \
+    --json "$R4/operator_clock_floor${floor}_on_scenarios.json"
+  qp-bimanual evaluate-classifier --model model_ABCS_op_floor$floor.npz B_test --sweep \
+    --json "$R4/operator_clock_floor${floor}_on_B_sweep.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS_op_floor0.3.npz C_test --sweep \
+  --json "$R4/operator_clock_floor0.3_on_C_sweep.json"
+qp-bimanual evaluate-classifier --model model_ABCS_op_floor0.3.npz scen_cl --sweep \
+  --json "$R4/operator_clock_floor0.3_on_scenarios_sweep.json"
+# the decision-rule diagnostic (vote + debounce) on the shipped model
+python "$R4/decision_rules.py" A_test B_test C_test scen_cl > "$R4/decision_rules.txt"
+# training on the vote: model_ABCS's recipe (step 6) with --loss vote, and its file's
+# vote window set to 40 ticks (the shipped model's onset latency)
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 --init model_ABC.npz --loss vote --epochs 5 \
+  --learning-rate 1e-3 --augment 1 --out model_ABCS_vote.npz
+python -c "import dataclasses as d; from qp_bimanual.classifier import load_checkpoint as l
+c = l('model_ABCS_vote.npz'); d.replace(c, window=40).save('model_ABCS_vote_w40.npz')"
+for f in A B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS_vote.npz ${f}_test --json "$R4/vote_loss_on_$f.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS_vote.npz scen_cl --by-file \
+  --json "$R4/vote_loss_on_scenarios.json"
+for f in A B; do
+  qp-bimanual evaluate-classifier --model model_ABCS_vote_w40.npz ${f}_test \
+    --json "$R4/vote_loss_window40_on_$f.json"
+done
+# what the false switches are (the shipped model)
+python "$R4/false_switches.py" A_test B_test C_test scen_cl > "$R4/false_switches.txt"
+# the model step before and after the seventh round, side by side (a checkout of 687ba3f)
+git -C "$DOCS" worktree add /tmp/old 687ba3f
+for i in 1 2 3; do python "$R4/step_side_by_side.py" /tmp/old; done > "$R4/step_side_by_side.txt"

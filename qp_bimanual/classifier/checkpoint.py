@@ -12,6 +12,7 @@ statistics as arrays) still load, as the ``paper`` feature set.
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -41,6 +42,12 @@ class ModelCheckpoint:
             features (x_normalised = (x − mean) / std).
         labels: class names in output order (SPEC section 2).
         window: ω, the vote window [model-clock steps].
+        vote_floor_s: the vote's wall-time floor [s]: the vote also covers every tick
+            of the last ``vote_floor_s`` seconds of wall time
+            (:class:`~qp_bimanual.classifier.lstm.VoteWindow`). On the operator clock ω
+            ticks are ω / ρ periods of wall time; a floor of ω periods keeps a fast
+            person's decisions from settling sooner than on the wall clock, at the cost
+            of tempo invariance. 0: exactly ω ticks.
         rate_hz: the model clock [Hz]: input at any rate is resampled onto it
             (:class:`~qp_bimanual.features.ClockedFeatureStream`).
         feature_config: the feature set, its constants and the handedness.
@@ -58,6 +65,7 @@ class ModelCheckpoint:
     labels: tuple[str, ...] = ACTION_LABELS
     window: int = 100
     rate_hz: float = 100.0
+    vote_floor_s: float = 0.0
     feature_config: FeatureConfig = field(default_factory=FeatureConfig)
     temperature: float = 1.0
     train_config: dict = field(default_factory=dict)
@@ -83,8 +91,27 @@ class ModelCheckpoint:
             raise ConfigError("ModelCheckpoint.feature_std must be > 0")
         if not (isinstance(self.window, int) and self.window >= 1):
             raise ConfigError(f"ModelCheckpoint.window must be an integer >= 1, got {self.window}")
+        floor_ticks = self.vote_floor_s * self.rate_hz
+        if not (
+            math.isfinite(floor_ticks) and self.vote_floor_s >= 0 and floor_ticks <= MAX_WINDOW
+        ):
+            raise ConfigError(
+                f"ModelCheckpoint.vote_floor_s must be >= 0 s and cover at most {MAX_WINDOW} "
+                f"model-clock ticks, got {self.vote_floor_s!r}"
+            )
         if not (np.isfinite(self.temperature) and self.temperature > 0):
             raise ConfigError(f"ModelCheckpoint.temperature must be > 0, got {self.temperature}")
+
+    @property
+    def vote_max_span(self) -> int:
+        """The most ticks the vote spans: ω, or with a floor as many ticks as the floor
+        can hold, ⌈floor · rate · ρ_max⌉ + 1 (ρ_max = ``tempo_range`` on the operator
+        clock, 1 on the wall clock)."""
+        if self.vote_floor_s == 0.0:
+            return self.window
+        config = self.feature_config
+        rho_max = config.tempo_range if config.clock == "operator" else 1.0
+        return max(self.window, math.ceil(self.vote_floor_s * self.rate_hz * rho_max) + 1)
 
     def save(self, path: str | Path) -> Path:
         """Write the ``.npz`` (suffix added if missing); returns the path written."""
@@ -96,6 +123,7 @@ class ModelCheckpoint:
             "labels": list(self.labels),
             "window": self.window,
             "rate_hz": self.rate_hz,
+            "vote_floor_s": self.vote_floor_s,
             "hidden_size": self.weights.hidden_size,
             "features": {**self.feature_config.to_dict(), "names": list(self.feature_config.names)},
             "normalisation": {
@@ -167,6 +195,7 @@ def load_checkpoint(path: str | Path) -> ModelCheckpoint:
             labels=_labels(header["labels"]),
             window=_integer(header["window"], "window"),
             rate_hz=_rate(header["rate_hz"]),
+            vote_floor_s=_vote_floor(header),
             feature_config=features,
             temperature=temperature,
             train_config=dict(header.get("train_config", {})),
@@ -213,6 +242,14 @@ def _rate(value: object) -> float:
         raise ConfigError(f"rate_hz must be a number, got {value!r}")
     if not 1.0 <= float(value) <= MAX_RATE_HZ:
         raise ConfigError(f"rate_hz must be in [1, {MAX_RATE_HZ:g}] Hz, got {value!r}")
+    return float(value)
+
+
+def _vote_floor(header: dict) -> float:
+    """The vote floor [s]; files written before it existed have none (0)."""
+    value = header.get("vote_floor_s", 0.0)
+    if not _is_number(value):
+        raise ConfigError(f"vote_floor_s must be a number of seconds, got {value!r}")
     return float(value)
 
 

@@ -73,9 +73,9 @@ def decide_with_probabilities(
     """(decisions (N,), voted class probabilities (N, C)) in force at each sample of one
     recording, as the online classifier with ``switch_margin`` gives them: the tick
     outputs of :func:`~qp_bimanual.classifier.lstm.classify_sequence` (the checkpoint's
-    weights, ω, mean / std) mapped to the samples by ``sequence.sample_tick``. Before the
-    first model-clock tick the decision is ``null`` and the probabilities are uniform
-    (1/C each).
+    weights, ω and vote floor, mean / std) mapped to the samples by
+    ``sequence.sample_tick``. Before the first model-clock tick the decision is ``null``
+    and the probabilities are uniform (1/C each).
 
     The one place in this module that runs the model: every metric, table and plot of
     the evaluation takes its decisions and probabilities from here."""
@@ -87,6 +87,9 @@ def decide_with_probabilities(
         checkpoint.feature_std,
         switch_margin,
         LABEL_INDEX[NULL_LABEL],
+        sequence.t,
+        checkpoint.vote_floor_s,
+        checkpoint.vote_max_span,
     )
     n_classes = checkpoint.weights.n_classes
     voted = np.asarray(voted, dtype=float).reshape(len(decisions), n_classes)
@@ -131,9 +134,16 @@ def sequence_events(
             latencies.append(float(t[start + hit[0]] - t[start]))
         else:
             missed += 1
-    false = 0
+    return latencies, missed, len(false_switch_indices(t, truth, decision))
+
+
+def false_switch_indices(t: np.ndarray, truth: np.ndarray, decision: np.ndarray) -> list[int]:
+    """The samples at which the decision switches falsely: every change that is not the
+    first switch to a truth change's new label within ``RESPONSE_WINDOW`` of it."""
+    changes = np.flatnonzero(truth[1:] != truth[:-1]) + 1
     change_times = t[changes]
     answered: set[int] = set()  # truth changes already followed by their decision switch
+    out = []
     for j in np.flatnonzero(decision[1:] != decision[:-1]) + 1:
         k = int(np.searchsorted(change_times, t[j], side="right")) - 1
         follows = (
@@ -145,8 +155,8 @@ def sequence_events(
         if follows:
             answered.add(k)
         else:
-            false += 1
-    return latencies, missed, false
+            out.append(int(j))
+    return out
 
 
 def evaluate_sequences(

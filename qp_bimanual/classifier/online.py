@@ -3,14 +3,13 @@ over ω."""
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
 from qp_bimanual.actions import NULL_LABEL
 from qp_bimanual.classifier.checkpoint import ModelCheckpoint, load_checkpoint
-from qp_bimanual.classifier.lstm import SwitchRule, VoteWindow, lstm_step
+from qp_bimanual.classifier.lstm import StreamingLSTM, SwitchRule
 from qp_bimanual.features import ClockedFeatureStream
 from qp_bimanual.hands import HandFrame
 
@@ -32,8 +31,14 @@ class ActionClassifier:
 
     def __init__(self, checkpoint: ModelCheckpoint, switch_margin: float = 0.0) -> None:
         self.checkpoint = checkpoint
-        self._w = checkpoint.weights
-        self._mean, self._std = checkpoint.feature_mean, checkpoint.feature_std
+        self._model = StreamingLSTM(
+            checkpoint.weights,
+            checkpoint.feature_mean,
+            checkpoint.feature_std,
+            checkpoint.window,
+            checkpoint.vote_floor_s,
+            checkpoint.vote_max_span,
+        )
         self.labels = checkpoint.labels
         self.window = checkpoint.window
         self._clock = ClockedFeatureStream(checkpoint.rate_hz, checkpoint.feature_config)
@@ -47,9 +52,7 @@ class ActionClassifier:
     def reset(self) -> None:
         """Zero state, empty vote (the start of a recording or session)."""
         self.non_finite_rows = 0  # feature rows refused for a non-finite LSTM step
-        self._h = np.zeros(self._w.hidden_size)
-        self._c = np.zeros(self._w.hidden_size)
-        self._votes = VoteWindow(self.window, len(self.labels))
+        self._model.reset()
         self._clock.reset()
         self._rule.reset()
         self.decision = (NULL_LABEL, np.full(len(self.labels), 1.0 / len(self.labels)))
@@ -63,23 +66,16 @@ class ActionClassifier:
     def update(self, frame: HandFrame) -> tuple[str, np.ndarray]:
         """(label, voted probabilities (C,)) in force after the hand sample ``frame``
         (unchanged when it completes no model-clock tick or is invalid)."""
-        for _, row in self._clock.update(frame):
-            self.decision = self.step(row)
+        for t, row in self._clock.update(frame):
+            self.decision = self.step(row, t)
         return self.decision
 
-    def step(self, feature_row: np.ndarray) -> tuple[str, np.ndarray]:
-        """(label, voted probabilities (C,)) after the row (6,) of this tick."""
-        x = (feature_row - self._mean) / self._std
-        y, h, c = lstm_step(self._w, x, self._h, self._c)
-        # (y is finite only if h is, and c is: with finite weights any NaN or overflow
-        # in the state reaches the head)
-        if not math.isfinite(sum(y.tolist())):
-            # a non-finite row (or overflow) never enters the state: skip the tick and
-            # recover from a zero state, as at the start of a session
+    def step(self, feature_row: np.ndarray, t: float = 0.0) -> tuple[str, np.ndarray]:
+        """(label, voted probabilities (C,)) after the row (F,) of the tick at wall time
+        ``t`` [s] (used by the operator clock's vote floor). A row whose LSTM step is not
+        finite is skipped (the decision stays) and counted in ``non_finite_rows``."""
+        voted = self._model.step(feature_row, t)
+        if voted is None:
             self.non_finite_rows += 1
-            self._h = np.zeros_like(self._h)
-            self._c = np.zeros_like(self._c)
             return self.decision
-        self._h, self._c = h, c
-        voted = self._votes.push(y)
         return self.labels[self._rule.push(voted)], voted

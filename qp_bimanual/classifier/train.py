@@ -36,7 +36,7 @@ from qp_bimanual.deps import require
 from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import FeatureConfig
 
-LOSSES = ("mse", "ce")
+LOSSES = ("mse", "ce", "vote")
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,10 @@ class TrainConfig:
             100 ms but 13 false switches/min. Hence 0.3 s.
         rate_hz: the model clock [Hz] the recordings were resampled onto (sets ω and
             the chunk length in steps; online input at any rate is resampled onto it).
+        vote_floor_seconds: the vote's wall-time floor [s]
+            (:attr:`~qp_bimanual.classifier.checkpoint.ModelCheckpoint.vote_floor_s`;
+            0: none). It does not change training, only the vote (and so the fitted
+            calibration temperature).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
@@ -75,6 +79,7 @@ class TrainConfig:
     chunk_seconds: float = 8.0
     window_seconds: float = 0.3
     rate_hz: float = 100.0
+    vote_floor_seconds: float = 0.0
     seed: int = 0
     threads: int = 2
 
@@ -90,6 +95,10 @@ class TrainConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"TrainConfig.{name} must be > 0, got {value!r}")
+        if not (math.isfinite(self.vote_floor_seconds) and self.vote_floor_seconds >= 0):
+            raise ConfigError(
+                f"TrainConfig.vote_floor_seconds must be >= 0, got {self.vote_floor_seconds!r}"
+            )
 
     @property
     def window(self) -> int:
@@ -146,6 +155,19 @@ def _import(torch: object, model: object, checkpoint: ModelCheckpoint) -> None:
     model.load_state_dict(
         {key: torch.from_numpy(np.asarray(value, np.float32)) for key, value in state.items()}
     )
+
+
+def _vote_loss(torch: object, logits: object, target: object, mask: object, window: int) -> object:
+    """Cross-entropy of the plurality vote, the decision's own probabilities: v_t = the
+    mean of softmax(z_k) over the last ω steps of the chunk (fewer at its start, as at
+    the start of a recording), −log v_t[label] averaged over the labelled steps."""
+    p = torch.softmax(logits, -1)
+    total = torch.cumsum(p, dim=1)
+    behind = torch.nn.functional.pad(total, (0, 0, window, 0))[:, : -window or None]
+    steps = torch.arange(1, p.shape[1] + 1, device=p.device).clamp(max=window)
+    voted = (total - behind) / steps[None, :, None]
+    picked = voted[mask].gather(-1, target[mask][:, None])[:, 0]
+    return -torch.log(picked.clamp_min(1e-12)).mean()
 
 
 def train(
@@ -226,6 +248,8 @@ def train(
                 continue
             if config.loss == "ce":
                 loss = torch.nn.functional.cross_entropy(logits[mask], target[mask])
+            elif config.loss == "vote":
+                loss = _vote_loss(torch, logits, target, mask, config.window)
             else:
                 onehot = torch.nn.functional.one_hot(target[mask], len(ACTION_LABELS))
                 loss = ((torch.softmax(logits[mask], -1) - onehot) ** 2).sum(-1).mean()
@@ -287,15 +311,16 @@ def fit_temperature(
         h = lstm_hidden_sequence(w, x)
         keep = (s.labels != UNLABELLED) & ~near_change(s.t, s.labels, CHANGE_MARGIN)
         logits.append((h @ w.w_out.T + w.b_out, keep))
-        labels.append(s.labels)
+        labels.append((s.labels, s.t))
     if not any(keep.any() for _, keep in logits):
         return 1.0
 
     def nll(log_t: float) -> float:
         total, count = 0.0, 0
-        for (z, keep), y in zip(logits, labels):
+        for (z, keep), (y, t) in zip(logits, labels):
             e = np.exp((z - z.max(axis=1, keepdims=True)) / math.exp(log_t))
-            v = vote(e / e.sum(axis=1, keepdims=True), checkpoint.window)
+            p = e / e.sum(axis=1, keepdims=True)
+            v = vote(p, checkpoint.window, t, checkpoint.vote_floor_s, checkpoint.vote_max_span)
             total -= np.log(np.maximum(v[keep, y[keep]], 1e-12)).sum()
             count += int(keep.sum())
         return total / count
@@ -330,6 +355,7 @@ def _checkpoint(
         feature_std=std,
         window=config.window,
         rate_hz=config.rate_hz,
+        vote_floor_s=config.vote_floor_seconds,
         feature_config=feature_config,
         train_config=asdict(config),
         metrics=metrics,

@@ -1,0 +1,75 @@
+"""Decision rules on fixed per-step probabilities: a shorter vote followed by a debounce
+(a switch only after the new class has led the vote for d ticks), for the shipped model
+on the families' test sets and the scenario recordings (issue 12, seventh round).
+
+Usage: python decision_rules.py A_test B_test C_test scen_cl [--model MODEL.npz]
+(the folders made by reproduce.sh). Prints core accuracy, onset median and false
+switches per minute per rule and test set.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+
+from qp_bimanual.actions import LABEL_INDEX, NULL_LABEL
+from qp_bimanual.classifier import evaluate
+from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+from qp_bimanual.classifier.dataset import load_sequences
+from qp_bimanual.classifier.lstm import lstm_sequence, vote
+
+WINDOWS = (30, 20, 15, 10)  # [ticks] vote window ω
+DEBOUNCES = (0, 5, 10, 15)  # [ticks] d
+
+
+def debounce(candidates: np.ndarray, ticks: int, initial: int) -> np.ndarray:
+    """Decisions that follow ``candidates`` only once one has led for > ``ticks`` ticks."""
+    out = np.empty_like(candidates)
+    current, leader, run = initial, -1, 0
+    for k, c in enumerate(candidates):
+        run = run + 1 if c == leader else 1
+        leader = c
+        if c != current and run > ticks:
+            current = c
+        out[k] = current
+    return out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", nargs="+")
+    parser.add_argument("--model", default=str(DEFAULT_MODEL))
+    args = parser.parse_args()
+    ck = load_checkpoint(args.model)
+    null = LABEL_INDEX[NULL_LABEL]
+    sets = {f: load_sequences([f], ck.rate_hz, ck.feature_config, 1) for f in args.folders}
+
+    def normalised(s):
+        return (s.features - ck.feature_mean) / ck.feature_std
+
+    per_step = {
+        f: [lstm_sequence(ck.weights, normalised(s)) for s in seqs] for f, seqs in sets.items()
+    }
+    n_classes = ck.weights.n_classes
+    for window in WINDOWS:
+        for ticks in DEBOUNCES:
+            cells = [f"vote {window} + debounce {ticks}"]
+            for f, seqs in sets.items():
+                decided = []
+                for s, p in zip(seqs, per_step[f]):
+                    voted = vote(p, window)
+                    decisions = np.append(debounce(voted.argmax(axis=1), ticks, null), null)
+                    voted = np.vstack([voted, np.full((1, n_classes), 1.0 / n_classes)])
+                    decided.append((decisions[s.sample_tick], voted[s.sample_tick]))
+                m = evaluate._metrics(seqs, decided, 0.0)
+                cells.append(
+                    f"{f}: {100 * m['core_accuracy']:.1f} %, "
+                    f"{m['onset_latency_ms']['median']:.0f} ms, "
+                    f"{m['false_switches_per_min']:.1f}/min"
+                )
+            print(" | ".join(cells), flush=True)
+
+
+if __name__ == "__main__":
+    main()
