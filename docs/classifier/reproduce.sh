@@ -216,3 +216,9 @@ python "$R4/false_switches.py" A_test B_test C_test scen_cl > "$R4/false_switche
 # the model step before and after the seventh round, side by side (a checkout of 687ba3f)
 git -C "$DOCS" worktree add /tmp/old 687ba3f
 for i in 1 2 3; do python "$R4/step_side_by_side.py" /tmp/old; done > "$R4/step_side_by_side.txt"
+# and the classify stage in the tick benchmark, before / after, alternating (twice each)
+for i in 1 2; do
+  ( cd /tmp/old && PYTHONPATH=/tmp/old python -m qp_bimanual bench --ticks 2000 --robots qpb-torso \
+      --json "$R4/bench_step_before_$i.json" )
+  qp-bimanual bench --ticks 2000 --robots qpb-torso --json "$R4/bench_step_after_$i.json"
+done
