@@ -212,6 +212,9 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     assert main([*args_again, "--init", str(moved), *split]) == 0
     assert load_checkpoint(again).vote_floor_s == 0.3
     assert main([*args_again, "--vote-floor", "-1"]) == 2
+    capsys.readouterr()  # 10 s at 10 kHz: more ticks than a model file may hold, refused
+    assert main([*args_again, "--vote-floor", "10", "--rate", "10000", *split]) == 2
+    assert "cover at most 10000 ticks" in capsys.readouterr().err
     capsys.readouterr()
     assert main([*args, "--features", "paper", "--clock", "operator"]) == 2
     assert "needs the 'invariant' feature set" in capsys.readouterr().err

@@ -22,7 +22,7 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
-from qp_bimanual.classifier.checkpoint import HIDDEN_SIZE, ModelCheckpoint
+from qp_bimanual.classifier.checkpoint import HIDDEN_SIZE, MAX_WINDOW, ModelCheckpoint
 from qp_bimanual.classifier.dataset import (
     UNLABELLED,
     LabelledSequence,
@@ -95,9 +95,13 @@ class TrainConfig:
             value = getattr(self, name)
             if not (math.isfinite(value) and value > 0):
                 raise ConfigError(f"TrainConfig.{name} must be > 0, got {value!r}")
-        if not (math.isfinite(self.vote_floor_seconds) and self.vote_floor_seconds >= 0):
+        floor_ticks = self.vote_floor_seconds * self.rate_hz
+        if not (self.vote_floor_seconds >= 0 and math.isfinite(floor_ticks)) or (
+            floor_ticks > MAX_WINDOW
+        ):  # checked here, so that a model file could hold it, not after the training
             raise ConfigError(
-                f"TrainConfig.vote_floor_seconds must be >= 0, got {self.vote_floor_seconds!r}"
+                f"TrainConfig.vote_floor_seconds must be >= 0 s and cover at most {MAX_WINDOW} "
+                f"ticks of the {self.rate_hz:g} Hz model clock, got {self.vote_floor_seconds!r}"
             )
 
     @property

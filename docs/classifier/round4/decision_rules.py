@@ -9,13 +9,11 @@ switches per minute per rule and test set.
 
 from __future__ import annotations
 
-import argparse
-
 import numpy as np
+from false_switches import folders_and_model  # the script beside this one
 
 from qp_bimanual.actions import LABEL_INDEX, NULL_LABEL
 from qp_bimanual.classifier import evaluate
-from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
 from qp_bimanual.classifier.dataset import load_sequences
 from qp_bimanual.classifier.lstm import lstm_sequence, vote
 
@@ -37,13 +35,9 @@ def debounce(candidates: np.ndarray, ticks: int, initial: int) -> np.ndarray:
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("folders", nargs="+")
-    parser.add_argument("--model", default=str(DEFAULT_MODEL))
-    args = parser.parse_args()
-    ck = load_checkpoint(args.model)
+    folders, ck = folders_and_model(__doc__)
     null = LABEL_INDEX[NULL_LABEL]
-    sets = {f: load_sequences([f], ck.rate_hz, ck.feature_config, 1) for f in args.folders}
+    sets = {f: load_sequences([f], ck.rate_hz, ck.feature_config, 1) for f in folders}
 
     def normalised(s):
         return (s.features - ck.feature_mean) / ck.feature_std

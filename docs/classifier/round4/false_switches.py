@@ -16,7 +16,7 @@ from collections import Counter
 import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
-from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, ModelCheckpoint, load_checkpoint
 from qp_bimanual.classifier.dataset import UNLABELLED, load_sequences
 from qp_bimanual.classifier.evaluate import decide, false_switch_indices
 
@@ -38,13 +38,18 @@ def false_switches(t: np.ndarray, truth: np.ndarray, decision: np.ndarray) -> li
     return out
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+def folders_and_model(doc: str) -> tuple[list[str], ModelCheckpoint]:
+    """The command line of this folder's diagnostics: FOLDER... [--model MODEL.npz]."""
+    parser = argparse.ArgumentParser(description=doc.splitlines()[0])
     parser.add_argument("folders", nargs="+")
     parser.add_argument("--model", default=str(DEFAULT_MODEL))
     args = parser.parse_args()
-    ck = load_checkpoint(args.model)
-    for folder in args.folders:
+    return args.folders, load_checkpoint(args.model)
+
+
+def main() -> None:
+    folders, ck = folders_and_model(__doc__)
+    for folder in folders:
         events, minutes = [], 0.0
         for s in load_sequences([folder], ck.rate_hz, ck.feature_config, 1):
             events += false_switches(s.sample_t, s.sample_labels, decide(ck, s))
