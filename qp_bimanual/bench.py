@@ -75,6 +75,7 @@ class _Bench:
         fixed_offset_priority: str | None,
         total_ticks: int,
         seed: int,
+        model: str | None,
     ) -> None:
         from qp_bimanual.classifier import ActionClassifier
         from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL
@@ -96,7 +97,7 @@ class _Bench:
         self.controller = SharedController(
             self.robot,
             ControllerConfig(self_collision=self_collision, assistance=assistance),
-            ActionClassifier.load(DEFAULT_MODEL) if shared else None,
+            ActionClassifier.load(model or DEFAULT_MODEL) if shared else None,
         )
         self._step_action = None if shared else action  # None: the classifier decides
         dt = self.controller.config.dt
@@ -147,8 +148,11 @@ class _Bench:
         }
 
 
-def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int = 0) -> dict:
-    """Benchmark every configuration; returns a JSON-ready dict.
+def run_benchmarks(
+    ticks: int = 3000, robots: list[str] | None = None, seed: int = 0, model: str | None = None
+) -> dict:
+    """Benchmark every configuration (``model``: the action classifier's file or packaged
+    name, default the shipped model); returns a JSON-ready dict.
 
     The configurations are interleaved in blocks of ``BLOCK_TICKS`` ticks, round robin,
     so that the slow and fast phases of a shared machine fall on all of them alike and
@@ -156,7 +160,7 @@ def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int
     """
     total = ticks + WARMUP_TICKS
     benches = [
-        _Bench(name, sc, action, prio, total, seed)
+        _Bench(name, sc, action, prio, total, seed, model)
         for name, sc, action, prio in _configurations(robots)
     ]
     gc.collect()
@@ -167,6 +171,7 @@ def run_benchmarks(ticks: int = 3000, robots: list[str] | None = None, seed: int
         "machine": f"{platform.machine()}, {os.cpu_count()} cores, "
         f"{platform.python_implementation()} {platform.python_version()}",
         "ticks_per_configuration": ticks,
+        "model": str(model or "the shipped model"),
         "results": [bench.result() for bench in benches],
     }
 

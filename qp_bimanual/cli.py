@@ -48,6 +48,11 @@ MAX_SCALE = 100.0  # [-] motion scale
 MAX_DISTANCE_M = 1.0  # [m] collision margin and trigger
 MAX_EPOCHS = 100_000
 MAX_AUGMENT = 100  # augmented copies per recording
+MODEL_HELP = (
+    "action classifier model: a .npz file or a packaged model's name, e.g. action_lstm_h64 "
+    "(default: the shipped model)"
+)
+MAX_HIDDEN_ARGUMENT = 1 << 20  # [units] parsed; TrainConfig refuses what a model file cannot hold
 MAX_DATA_WEIGHT = 100  # times a weighted recording is drawn per training epoch
 MAX_BENCH_TICKS = 1_000_000
 
@@ -193,9 +198,7 @@ def _add_robot_options(p: argparse.ArgumentParser) -> None:
         help="where the action comes from: lstm (the online classifier, default) or oracle "
         "(the input's ground-truth labels)",
     )
-    p.add_argument(
-        "--model", default=None, help="action classifier model (.npz; default: the shipped one)"
-    )
+    p.add_argument("--model", default=None, help=MODEL_HELP)
     _add_switch_margin(p)
     _add_confidence_gate(p)
     _add_hold_onset(p)
@@ -539,7 +542,7 @@ def cmd_ablate(args: argparse.Namespace) -> int:
 def cmd_bench(args: argparse.Namespace) -> int:
     from qp_bimanual.bench import format_table, run_benchmarks
 
-    results = run_benchmarks(ticks=args.ticks, robots=args.robots, seed=args.seed)
+    results = run_benchmarks(ticks=args.ticks, robots=args.robots, seed=args.seed, model=args.model)
     _emit(args.json, json_text(results), format_table(results))
     return 0
 
@@ -620,6 +623,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
     from qp_bimanual.classifier.augment import AugmentConfig, augment_sequences, source_recording
+    from qp_bimanual.classifier.checkpoint import HIDDEN_SIZE
     from qp_bimanual.classifier.dataset import (
         files_with_operators,
         sequences_from_trajectories,
@@ -644,12 +648,19 @@ def cmd_train(args: argparse.Namespace) -> int:
         feature_config = initial.feature_config
         rate_hz = initial.rate_hz
         vote_floor = initial.vote_floor_s if args.vote_floor is None else args.vote_floor
+        if args.hidden is not None and args.hidden != initial.weights.hidden_size:
+            raise ConfigError(
+                f"--hidden {args.hidden} with --init {args.init}: fine-tuning keeps the "
+                f"initial model's {initial.weights.hidden_size} hidden units"
+            )
+        hidden = initial.weights.hidden_size
     else:
         feature_config = FeatureConfig(
             args.dominant, feature_set=args.features, clock=args.clock or "wall"
         )
         rate_hz = args.rate
         vote_floor = args.vote_floor or 0.0
+        hidden = args.hidden or HIDDEN_SIZE
     augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
     weights = _data_weights(args.weight, args.data)
     trajectories = {
@@ -684,6 +695,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         seed=args.seed,
         rate_hz=rate_hz,
         vote_floor_seconds=vote_floor,
+        hidden_size=hidden,
         threads=args.threads,
         learning_rate=args.learning_rate,
     )
@@ -855,7 +867,7 @@ def build_parser() -> argparse.ArgumentParser:
         "default: start a local instance); needs --executor ray",
     )  # fmt: skip
     study.add_argument("--robot", default="qpb-torso", help="robot (default qpb-torso)")
-    study.add_argument("--model", default=None, help="action classifier model (.npz)")
+    study.add_argument("--model", default=None, help=MODEL_HELP)
     study.add_argument(
         "--scale",
         type=_number(0.0, MAX_SCALE, lo_open=True),
@@ -910,7 +922,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     ablate.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
     ablate.add_argument("--robot", default="qpb-torso", help="bundled robot or .toml record")
-    ablate.add_argument("--model", default=None, help="classifier model (default: shipped)")
+    ablate.add_argument("--model", default=None, help=MODEL_HELP)
     ablate.add_argument("--json", metavar="PATH", help="write the results as JSON ('-' = stdout)")
     ablate.add_argument(
         "--jobs", type=_JOBS, default=1, help="worker processes, one file each (default 1)"
@@ -938,6 +950,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     bench.add_argument("--robots", nargs="*", default=None, help="robots (default: all bundled)")
     bench.add_argument("--seed", type=_SEED, default=0)
+    bench.add_argument("--model", default=None, help=MODEL_HELP)
     bench.add_argument(
         "--json", metavar="PATH", help="also write results as JSON ('-' = stdout only)"
     )
@@ -1039,6 +1052,13 @@ def build_parser() -> argparse.ArgumentParser:
         "0.3 keeps a fast person's decisions from settling sooner than on the wall clock",
     )
     tr.add_argument(
+        "--hidden",
+        type=_integer(1, MAX_HIDDEN_ARGUMENT),
+        metavar="N",
+        help="LSTM units (default 30, the paper's; with --init, the initial model's); 64 "
+        "makes the online step about 1.5x as costly (benchmarks/bench_classifier.py)",
+    )
+    tr.add_argument(
         "--augment",
         type=_integer(0, MAX_AUGMENT),
         default=1,
@@ -1096,7 +1116,7 @@ def build_parser() -> argparse.ArgumentParser:
         "evaluate-classifier", help="accuracy, F1, latency and false switches on labelled data"
     )
     ev.add_argument("paths", nargs="+", help="labelled files or folders (SPEC section 9)")
-    ev.add_argument("--model", default=None, help="model file (default: the shipped model)")
+    ev.add_argument("--model", default=None, help=MODEL_HELP)
     ev.add_argument("--json", metavar="PATH", help="write the metrics as JSON ('-' = stdout)")
     ev.add_argument(
         "--plots",

@@ -4,6 +4,7 @@ model files round-trip and bad files fail clearly."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -212,6 +213,24 @@ def test_bad_model_files_fail_clearly(tmp_path) -> None:
         == 0
     )
     assert CHECKPOINT_FORMAT in str(np.load(good)["header"])
+
+
+def test_packaged_models_load_by_name_and_a_file_takes_precedence(tmp_path, monkeypatch) -> None:
+    """`--model action_lstm_h64` names the packaged 64-unit model; a file of that name in
+    the working folder is read instead; an unknown name fails naming the packaged ones."""
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, WIDE_MODEL, model_path
+
+    monkeypatch.chdir(tmp_path)
+    assert model_path("action_lstm_h64") == WIDE_MODEL
+    assert model_path("action_lstm") == DEFAULT_MODEL
+    assert load_checkpoint("action_lstm_h64").weights.hidden_size == 64
+    assert load_checkpoint("action_lstm").weights.hidden_size == 30
+    _random_checkpoint().save(tmp_path / "action_lstm_h64")  # np.savez adds .npz
+    (tmp_path / "action_lstm_h64.npz").rename(tmp_path / "action_lstm_h64")
+    assert model_path("action_lstm_h64") == Path("action_lstm_h64")
+    assert load_checkpoint("action_lstm_h64").weights.hidden_size == 30
+    with pytest.raises(ModelFileError, match="packaged model: action_lstm, action_lstm_h64"):
+        load_checkpoint("action_lstm_h65")
 
 
 def _floored_reference(p: np.ndarray, t: np.ndarray, window: int, floor_s: float) -> np.ndarray:

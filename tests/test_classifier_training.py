@@ -112,18 +112,26 @@ def test_vote_loss_is_the_votes_negative_log_likelihood() -> None:
 
 
 @pytest.mark.parametrize(
-    ("family", "rate"), [("a", 100.0), ("a", 50.0), ("b", 100.0), ("c", 100.0)]
+    ("model", "family", "rate"),
+    [
+        *[
+            ("action_lstm", f, r)
+            for f, r in (("a", 100.0), ("a", 50.0), ("b", 100.0), ("c", 100.0))
+        ],
+        ("action_lstm_h64", "b", 100.0),
+        ("action_lstm_h64", "c", 50.0),
+    ],
 )
-def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, family, rate) -> None:
-    """The default model ships with the package, is self-describing (invariant features,
-    calibrated) and recognises the actions of simulated operators of every family that
-    it has never seen, at its own rate and at half of it (loose bound on 2 minutes of
-    data: docs/classifier has the real scores)."""
-    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, load_checkpoint
+def test_shipped_model_recognises_unseen_simulated_operators(tmp_path, model, family, rate) -> None:
+    """The packaged models (the default, 30 units, and the 64-unit one) are
+    self-describing (invariant features, calibrated) and recognise the actions of
+    simulated operators of every family that they have never seen, at their own rate and
+    at half of it (loose bound on 2 minutes of data: docs/classifier has the real scores)."""
+    from qp_bimanual.classifier.checkpoint import load_checkpoint
     from qp_bimanual.classifier.dataset import load_sequences
     from qp_bimanual.operators import generate_dataset, generate_dataset_b, generate_dataset_c
 
-    checkpoint = load_checkpoint(DEFAULT_MODEL)
+    checkpoint = load_checkpoint(model)
     assert checkpoint.feature_config.feature_set == "invariant"
     assert checkpoint.temperature != 1.0  # calibrated on validation operators
     # its own held-out operators: three families and the closed-loop scenario operator
@@ -216,3 +224,29 @@ def test_fine_tuning_starts_from_the_initial_model() -> None:
         train(seqs[:2], seqs[2:], config, other, initial=initial)
     with pytest.raises(ConfigError, match="clock"):
         train(seqs[:2], seqs[2:], dataclasses.replace(config, rate_hz=50.0), initial=initial)
+
+
+def test_hidden_size_is_a_training_choice_the_model_file_carries(tmp_path) -> None:
+    """`TrainConfig.hidden_size` sets the LSTM's units; the saved file reloads with them
+    and classifies; fine-tuning keeps the initial model's units (another size is refused
+    by name), and a size no model file could hold is refused before training."""
+    import dataclasses
+
+    from qp_bimanual.classifier.checkpoint import MAX_HIDDEN_SIZE, load_checkpoint
+
+    seqs = [
+        sequence_from_trajectory(SimulatedOperatorSource(20.0, seed=s).trajectory, f"op{s}", 100.0)
+        for s in range(3)
+    ]
+    config = TrainConfig(epochs=1, batch_size=8, chunk_seconds=4.0, hidden_size=12)
+    small = train(seqs[:2], seqs[2:], config)
+    assert small.weights.hidden_size == 12 and small.weights.w_hh.shape == (48, 12)
+    loaded = load_checkpoint(small.save(tmp_path / "h12.npz"))
+    assert loaded.weights.hidden_size == 12
+    accuracy = evaluate_sequences(small, seqs[2:])["frame_accuracy"]
+    assert evaluate_sequences(loaded, seqs[2:])["frame_accuracy"] == accuracy
+    with pytest.raises(ConfigError, match="keeps the initial model's 12 hidden units"):
+        train(seqs[:2], seqs[2:], dataclasses.replace(config, hidden_size=30), initial=loaded)
+    for bad in (0, MAX_HIDDEN_SIZE + 1):
+        with pytest.raises(ConfigError, match="hidden_size"):
+            TrainConfig(hidden_size=bad)

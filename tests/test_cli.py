@@ -215,7 +215,11 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     capsys.readouterr()  # 10 s at 10 kHz: more ticks than a model file may hold, refused
     assert main([*args_again, "--vote-floor", "10", "--rate", "10000", *split]) == 2
     assert "cover at most 10000 ticks" in capsys.readouterr().err
-    capsys.readouterr()
+    capsys.readouterr()  # the units are a choice for a new model, kept by fine-tuning
+    assert main([*args_again, "--init", str(moved), "--hidden", "12", *split]) == 2
+    assert "keeps the initial model's 30 hidden units" in capsys.readouterr().err
+    assert main([*args_again, "--hidden", "2000", *split]) == 2
+    assert "hidden_size must be at most 1024" in capsys.readouterr().err
     assert main([*args, "--features", "paper", "--clock", "operator"]) == 2
     assert "needs the 'invariant' feature set" in capsys.readouterr().err
     plots = tmp_path / "plots"

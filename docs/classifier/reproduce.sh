@@ -222,3 +222,45 @@ for i in 1 2; do
       --json "$R4/bench_step_before_$i.json" )
   qp-bimanual bench --ticks 2000 --robots qpb-torso --json "$R4/bench_step_after_$i.json"
 done
+# 9. Eighth round: the same two-stage recipe (step 3's model_ABC, then step 6's
+#    fine-tuning) with 64 hidden units instead of 30: packaged as
+#    qp_bimanual/classifier/models/action_lstm_h64.npz (`--model action_lstm_h64`).
+#    About 35 min of training on 2 cores. Both models evaluated on the same files.
+W="$DOCS/wider_lstm"
+mkdir -p "$W"
+qp-bimanual train --data $A $B $C --out model_ABC_h64.npz --loss ce --epochs 15 --augment 1 --hidden 64
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 --init model_ABC_h64.npz --loss ce --epochs 5 --learning-rate 1e-3 \
+  --augment 1 --out model_ABCS_h64.npz
+for m in ABCS:shipped ABCS_h64:h64; do
+  file=model_${m%%:*}.npz; name=${m##*:}
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model $file ${f}_test --json "$W/${name}_on_$f.json"
+  done
+  qp-bimanual evaluate-classifier --model $file scen_cl --by-file --json "$W/${name}_on_scenarios.json"
+  for n in trash_bin open_bottle plates cups breakfast; do
+    qp-bimanual evaluate-classifier --model $file scen_cl/${n}_*.csv --json "$W/${name}_on_$n.json"
+  done
+  qp-bimanual evaluate-classifier --model $file scen_cl --sweep --json "$W/${name}_on_scenarios_sweep.json"
+  qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm --model $file \
+    --json "$W/${name}_breakfast_mirror0.2.json" > "$W/${name}_breakfast_mirror0.2.md"
+  ( cd populations && qp-bimanual ablate A_tremor B C CL --model ../$file \
+      --json "$W/${name}_ablation_populations.json" > "$W/${name}_ablation_populations.md" || true )
+done
+for f in B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS_h64.npz ${f}_test --sweep --json "$W/h64_on_${f}_sweep.json"
+done
+qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier oracle \
+  --json "$W/oracle_breakfast_mirror0.2.json" > "$W/oracle_breakfast_mirror0.2.md"
+qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm --hold-onset \
+  --model model_ABCS_h64.npz --json "$W/h64_breakfast_mirror0.2_hold_onset.json" \
+  > "$W/h64_breakfast_mirror0.2_hold_onset.md"
+python "$R4/false_switches.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz > "$W/h64_false_switches.txt"
+# the cost, both models side by side in one process, and the tick benchmark alternating
+python "$DOCS/../../benchmarks/bench_classifier.py" --model model_ABCS.npz model_ABCS_h64.npz \
+  > "$W/bench_classifier.txt"
+for i in 1 2; do
+  for m in action_lstm action_lstm_h64; do
+    qp-bimanual bench --ticks 2000 --robots qpb-torso --model $m --json "$W/bench_${m}_$i.json"
+  done
+done

@@ -26,8 +26,12 @@ from qp_bimanual.guards import check_input_file, load_npz
 
 CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/2"
 FORMAT_1 = "qp-bimanual/action-lstm/1"  # six paper features, statistics as arrays
-# The model shipped with the package (trained on simulated operators; see the README).
-DEFAULT_MODEL = Path(__file__).resolve().parent / "models" / "action_lstm.npz"
+# The models shipped with the package (trained on simulated operators; docs/classifier):
+# the default (the paper's 30 hidden units) and the same recipe with 64 units, selectable
+# by name (``--model action_lstm_h64``).
+PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
+DEFAULT_MODEL = PACKAGED_MODELS / "action_lstm.npz"
+WIDE_MODEL = PACKAGED_MODELS / "action_lstm_h64.npz"
 HIDDEN_SIZE = 30  # SPEC section 4
 _WEIGHTS = ("w_ih", "w_hh", "b", "w_out", "b_out")
 
@@ -140,16 +144,36 @@ class ModelCheckpoint:
         return path
 
 
+def packaged_model_names() -> list[str]:
+    """The names of the models shipped with the package (their files' stems)."""
+    return sorted(p.stem for p in PACKAGED_MODELS.glob("*.npz"))
+
+
+def model_path(path_or_name: str | Path) -> Path:
+    """The model file a ``--model`` argument names: the path itself if it exists, else
+    the packaged model of that name (``action_lstm_h64``), else the path (which then
+    fails to load, naming the packaged models)."""
+    path = Path(path_or_name)
+    packaged = PACKAGED_MODELS / f"{path.name}.npz"
+    if not path.exists() and str(path_or_name) == path.name and packaged.is_file():
+        return packaged
+    return path
+
+
 def load_checkpoint(path: str | Path) -> ModelCheckpoint:
-    """Read a model file; a missing, corrupt or incompatible file raises
+    """Read a model file, given by its path or a packaged model's name
+    (:func:`model_path`); a missing, corrupt or incompatible file raises
     :class:`ModelFileError` saying which and what to do."""
-    path = Path(path)
+    path = model_path(path)
 
     def fail(problem: str) -> ModelFileError:
         return ModelFileError(path, problem)
 
     if not path.exists():
-        raise fail("no such model file (train one with `qp-bimanual train`)")
+        raise fail(
+            "no such model file (train one with `qp-bimanual train`, or name a packaged "
+            f"model: {', '.join(packaged_model_names())})"
+        )
     check_input_file(path, fail, "model file")
     # header-checked, pickle-free loading: sizes are checked before anything is allocated
     contents = load_npz(path, lambda problem: fail(f"model file: {problem}"))

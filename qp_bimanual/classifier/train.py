@@ -1,13 +1,13 @@
 """Training of the action LSTM (SPEC section 4) with torch.
 
-The model: one LSTM layer (hidden 30) over the normalised feature rows and a per-step
-linear head to the 7 classes. Loss per labelled step: ``mse`` (the paper's choice),
-‖softmax(z_t) − onehot(y_t)‖²; or ``ce``, cross-entropy. Adam. Training sequences are
-non-overlapping chunks of ``chunk_seconds`` cut at a new random phase every epoch, each
-started from a zero state as a recording starts online, so the online classifier
-(stateful from the start of the recording) sees the conditions it was trained in. The
-epoch kept is the one with the best validation core accuracy (operators disjoint from
-training).
+The model: one LSTM layer (hidden 30, the paper's; ``TrainConfig.hidden_size`` to try
+others) over the normalised feature rows and a per-step linear head to the 7 classes.
+Loss per labelled step: ``mse`` (the paper's choice), ‖softmax(z_t) − onehot(y_t)‖²; or
+``ce``, cross-entropy. Adam. Training sequences are non-overlapping chunks of
+``chunk_seconds`` cut at a new random phase every epoch, each started from a zero state
+as a recording starts online, so the online classifier (stateful from the start of the
+recording) sees the conditions it was trained in. The epoch kept is the one with the best
+validation core accuracy (operators disjoint from training).
 """
 
 from __future__ import annotations
@@ -22,7 +22,12 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS
-from qp_bimanual.classifier.checkpoint import HIDDEN_SIZE, MAX_WINDOW, ModelCheckpoint
+from qp_bimanual.classifier.checkpoint import (
+    HIDDEN_SIZE,
+    MAX_HIDDEN_SIZE,
+    MAX_WINDOW,
+    ModelCheckpoint,
+)
 from qp_bimanual.classifier.dataset import (
     UNLABELLED,
     LabelledSequence,
@@ -66,6 +71,9 @@ class TrainConfig:
             (:attr:`~qp_bimanual.classifier.checkpoint.ModelCheckpoint.vote_floor_s`;
             0: none). It does not change training, only the vote (and so the fitted
             calibration temperature).
+        hidden_size: LSTM units (SPEC section 4: 30). The step's arithmetic grows as
+            H (H + F), but call overhead dominates it: 64 units measured 1.5x the step
+            time of 30 (``benchmarks/bench_classifier.py``, side by side).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
@@ -80,15 +88,20 @@ class TrainConfig:
     window_seconds: float = 0.3
     rate_hz: float = 100.0
     vote_floor_seconds: float = 0.0
+    hidden_size: int = HIDDEN_SIZE
     seed: int = 0
     threads: int = 2
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
             raise ConfigError(f"TrainConfig.loss must be one of {LOSSES}, got {self.loss!r}")
-        for name in ("epochs", "batch_size", "threads"):
+        for name in ("epochs", "batch_size", "threads", "hidden_size"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ConfigError(f"TrainConfig.{name} must be an integer >= 1")
+        if self.hidden_size > MAX_HIDDEN_SIZE:  # a model file could not hold it
+            raise ConfigError(
+                f"TrainConfig.hidden_size must be at most {MAX_HIDDEN_SIZE}, got {self.hidden_size}"
+            )
         if not 0.0 < self.final_learning_fraction <= 1.0:
             raise ConfigError("TrainConfig.final_learning_fraction must be in (0, 1]")
         for name in ("learning_rate", "grad_clip", "chunk_seconds", "window_seconds", "rate_hz"):
@@ -113,14 +126,14 @@ class TrainConfig:
         return max(self.window, round(self.chunk_seconds * self.rate_hz))
 
 
-def _model(torch: object, n_features: int) -> object:
+def _model(torch: object, n_features: int, hidden_size: int) -> object:
     nn = torch.nn
 
     class ActionLSTM(nn.Module):
         def __init__(self) -> None:
             super().__init__()
-            self.lstm = nn.LSTM(n_features, HIDDEN_SIZE, batch_first=True)
-            self.head = nn.Linear(HIDDEN_SIZE, len(ACTION_LABELS))
+            self.lstm = nn.LSTM(n_features, hidden_size, batch_first=True)
+            self.head = nn.Linear(hidden_size, len(ACTION_LABELS))
 
         def forward(self, x: object) -> object:
             out, _ = self.lstm(x)
@@ -201,6 +214,11 @@ def train(
                 f"({initial.feature_config.feature_set!r}, dominant "
                 f"{initial.feature_config.dominant!r}); do not pass another one"
             )
+        if config.hidden_size != initial.weights.hidden_size:
+            raise ConfigError(
+                f"fine-tuning keeps the initial model's {initial.weights.hidden_size} hidden "
+                f"units; got hidden_size {config.hidden_size}"
+            )
         if not math.isclose(config.rate_hz, initial.rate_hz):
             raise ConfigError(
                 f"fine-tuning keeps the initial model's clock ({initial.rate_hz:g} Hz); "
@@ -215,7 +233,7 @@ def train(
                 f"{s.name}: {s.features.shape[1]} feature columns, the "
                 f"{feature_config.feature_set!r} set has {n_features}"
             )
-    model = _model(torch, n_features)
+    model = _model(torch, n_features, config.hidden_size)
     if initial is None:
         mean, std = normalisation(train_set)
     else:
