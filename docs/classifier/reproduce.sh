@@ -264,3 +264,12 @@ for i in 1 2; do
     qp-bimanual bench --ticks 2000 --robots qpb-torso --model $m --json "$W/bench_${m}_$i.json"
   done
 done
+# Study 2 and Study 1 with the 64-unit model (LSTM and oracle), and Study 1 with the
+# shipped one again (LSTM), all with today's code
+mkdir -p "$W/study"
+for task in trash_bin open_bottle plates cups breakfast; do
+  qp-bimanual study $task --seeds 20 --jobs 2 --model model_ABCS_h64.npz \
+    --json "$W/study/h64_$task.json" > "$W/study/h64_$task.md"
+done
+qp-bimanual study breakfast --seeds 20 --jobs 2 --classifier lstm \
+  --json "$W/study/shipped_breakfast.json" > "$W/study/shipped_breakfast.md"
