@@ -661,6 +661,17 @@ def cmd_train(args: argparse.Namespace) -> int:
         rate_hz = args.rate
         vote_floor = args.vote_floor or 0.0
         hidden = args.hidden or HIDDEN_SIZE
+    # the settings are checked before any recording is read
+    config = TrainConfig(
+        epochs=args.epochs,
+        loss=args.loss,
+        seed=args.seed,
+        rate_hz=rate_hz,
+        vote_floor_seconds=vote_floor,
+        hidden_size=hidden,
+        threads=args.threads,
+        learning_rate=args.learning_rate,
+    )
     augment = AugmentConfig(copies=args.augment, sympathetic_probability=args.sympathetic)
     weights = _data_weights(args.weight, args.data)
     trajectories = {
@@ -689,16 +700,6 @@ def cmd_train(args: argparse.Namespace) -> int:
     # A weighted folder's recordings (and their augmented copies) are cut into chunks
     # that many times per epoch, each at its own random phase.
     train_set = [s for s in train_set for _ in range(weights.get(source_recording(s.name), 1))]
-    config = TrainConfig(
-        epochs=args.epochs,
-        loss=args.loss,
-        seed=args.seed,
-        rate_hz=rate_hz,
-        vote_floor_seconds=vote_floor,
-        hidden_size=hidden,
-        threads=args.threads,
-        learning_rate=args.learning_rate,
-    )
     print(
         f"training on {len(train_set)} recordings ({len({s.operator for s in train_set})} "
         f"operators, {augment.copies} augmented copies each), validating on "

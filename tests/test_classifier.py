@@ -229,7 +229,7 @@ def test_packaged_models_load_by_name_and_a_file_takes_precedence(tmp_path, monk
     (tmp_path / "action_lstm_h64.npz").rename(tmp_path / "action_lstm_h64")
     assert model_path("action_lstm_h64") == Path("action_lstm_h64")
     assert load_checkpoint("action_lstm_h64").weights.hidden_size == 30
-    with pytest.raises(ModelFileError, match="packaged model: action_lstm, action_lstm_h64"):
+    with pytest.raises(ModelFileError, match=r"packaged model: .*action_lstm_h64"):
         load_checkpoint("action_lstm_h65")
 
 

@@ -220,6 +220,10 @@ def test_train_and_evaluate_classifier_end_to_end(tmp_path, capsys) -> None:
     assert "keeps the initial model's 30 hidden units" in capsys.readouterr().err
     assert main([*args_again, "--hidden", "2000", *split]) == 2
     assert "hidden_size must be at most 1024" in capsys.readouterr().err
+    # settings are refused before any recording is read (a missing folder is not reached)
+    absent = ["train", "--data", str(tmp_path / "absent"), "--out", str(again), "--hidden", "2000"]
+    assert main(absent) == 2
+    assert "hidden_size must be at most 1024" in capsys.readouterr().err
     assert main([*args, "--features", "paper", "--clock", "operator"]) == 2
     assert "needs the 'invariant' feature set" in capsys.readouterr().err
     plots = tmp_path / "plots"
