@@ -17,24 +17,32 @@ of the controller's own counters:
 * recovery: after every burst, the first tick at which both arms are engaged, valid
   and within 10 mm / 5° of their goals, and whether it comes within 0.5 s of valid
   input with goals the robot can reach (:class:`_RecoveryJudge`). The clock counts a
-  tick only when the hands are valid, no assistance mode is engaged (the LSTM's
-  choice: a hold keeps the hand off its mimicry goal by design) and the goals are
+  tick only when the hands are valid, no assistance mode is engaged or still fading
+  out (the LSTM's choice: a hold keeps the hand off its mimicry goal by design, and a
+  released mode's weight ramps down over its switching time) and the goals are
   reachable by continuous motion: differential IK from that tick's configuration on a
   separate model (placo: the controller's position and orientation weights, joint
-  limits, velocity limits at the tick, self-collision; no acceleration limits; 50
-  iterations, 0.5 s of motion at full speed) gets within half the tolerance of them
-  (5 mm / 2.5°, ``REACH_SHARE``; the verdicts with the whole tolerance are reported
-  too, as ``verdicts_reach_share_1``).
+  limits, velocity limits at the tick, self-collision as a hard constraint at the
+  robot's margin; no acceleration limits; 50 iterations, 0.5 s of motion at full
+  speed) gets within half the tolerance of them (5 mm / 2.5°, ``REACH_SHARE``; the
+  verdicts with the whole tolerance are reported too, as ``verdicts_reach_share_1``).
+  A solve placo refuses (``reference_infeasible``) counts the tick as reachable.
   Clutching and absorbed tracker jumps move the mapping, so the stream's goals wander,
   out of the workspace at times or behind a local minimum of the tracking error at
   the joint limits; a robot cannot track there, and no controller can be late for it.
   Reachability is only computed for waits that pass 0.5 s (every 5th tick of the
-  wait, each sample standing for its 5 ticks). Verdicts: ``recovered``;
-  ``not_recovered`` (more than 0.5 s of reachable goals, including waits cut short by
-  the next burst); ``out_of_reach`` (the next burst came before the goals had been
-  reachable for 0.5 s of a longer wait); ``interrupted`` (the next burst came first,
-  under 0.5 s counted). Of the recovered, ``recovered_after_unreachable`` counts those
-  on time only because unreachable ticks were not counted.
+  wait, each sample standing for its 5 ticks). Reachable goals can still move away
+  faster than an arm can follow: a late wait is checked again against the same
+  reference fed the wait's goals tick by tick, with the robot's acceleration limits
+  too (:meth:`_Reach.chase`). Verdicts:
+  ``recovered``; ``not_recovered`` (more than 0.5 s of reachable goals, including
+  waits cut short by the next burst, where the chasing reference was in time);
+  ``outrun`` (late, and so was the chasing reference: the goals outran every arm with
+  these velocity and acceleration limits); ``out_of_reach`` (the next burst came
+  before the goals had been reachable for 0.5 s of a longer wait); ``interrupted``
+  (the next burst came first, under 0.5 s counted). Of the recovered,
+  ``recovered_after_unreachable`` counts those on time only because unreachable ticks
+  were not counted.
 
 Exit status 1 when any violation, exception or non-finite command occurred.
 """
@@ -64,9 +72,9 @@ SLACK = 1e-9  # [rad]
 class _Reach:
     """Whether pose goals are reachable by continuous motion from a configuration: placo
     differential IK on a model of its own (the controller's task weights, joint limits,
-    velocity limits at the controller's tick and placo's self-collision constraint; no
-    acceleration limits), iterated for the recovery time (0.5 s) of motion at full
-    speed.
+    velocity limits at the controller's tick and placo's self-collision constraint, hard,
+    at the robot's margin; no acceleration limits), iterated for the recovery time
+    (0.5 s) of motion at full speed.
 
     Steps as large as a tick's keep the reference local, like the controller: a goal
     behind a local minimum of the tracking error under the joint limits (IK with
@@ -75,7 +83,7 @@ class _Reach:
 
     ITERATIONS = 50  # [ticks] of steps of at most v_max·dt: RECOVERY_TIME
 
-    def __init__(self) -> None:
+    def __init__(self, collision_priority: str = "hard") -> None:
         import placo
 
         from qp_bimanual.controller import ControllerConfig
@@ -95,15 +103,18 @@ class _Reach:
         for task in self.tasks:
             task.configure("goal", "soft", weights.position, weights.orientation)
         collisions = solver.add_avoid_self_collisions_constraint()
+        # placo makes this constraint soft unless told otherwise: soft, the reference
+        # passed through the margin (to 1 mm of clearance) and called goals behind it
+        # reachable. "soft" stays selectable for the test that shows it.
+        collisions.configure("self_collisions", collision_priority, 1.0)
         collisions.self_collisions_margin = robot.description.self_collision.margin
         collisions.self_collisions_trigger = robot.description.self_collision.trigger
         solver.add_regularization_task(1e-6)
+        self.infeasible = 0  # solves placo refused (hard rows infeasible from q)
 
-    def residual(self, q: np.ndarray, T_world_goal: np.ndarray) -> float:
-        """How far the reference ends from the goals, as a share of the recovery
-        tolerance: max(position / 10 mm, angle / 5°) over both arms (0: exactly)."""
-        from qp_bimanual.geometry import pose_errors
-
+    def run(self, q: np.ndarray, T_world_goal: np.ndarray) -> tuple[np.ndarray, bool]:
+        """(configuration the reference ends at, whether every solve succeeded), from
+        ``q`` toward the goals (2, 4, 4)."""
         robot = self.robot
         robot.set_q(q)
         for task, T in zip(self.tasks, T_world_goal):
@@ -112,9 +123,66 @@ class _Reach:
             try:
                 self.solver.solve(True)
             except RuntimeError:  # placo's hard collision rows infeasible from q
-                return 0.0  # unproven: the wait counts against the controller
+                self.infeasible += 1
+                return robot.get_q(), False
             robot.wrapper.update_kinematics()
-        T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
+        return robot.get_q(), True
+
+    def residual(self, q: np.ndarray, T_world_goal: np.ndarray) -> float:
+        """How far the reference ends from the goals, as a share of the recovery
+        tolerance: max(position / 10 mm, angle / 5°) over both arms (0: exactly)."""
+        _, solved = self.run(q, T_world_goal)
+        if not solved:
+            return 0.0  # unproven: the wait counts against the controller
+        return self._residual_now(T_world_goal)
+
+    def chase(self, history: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> int:
+        """[ticks] the reference needs to come within the recovery tolerance of goals
+        that move as they did in a wait's ``history`` [(q, goals, last step)]: from its
+        first configuration and step, one solve a tick toward that tick's goals, as an
+        arm with the robot's velocity and acceleration limits (each solve's step within
+        a_max·dt² of the last, through the model's position bounds as the controller's
+        backend does). It does not brake for the joint limits or the margin: where the
+        acceleration bound leaves no step that keeps the margin it stops dead (the solve
+        again without that bound), so it can only be faster than a real arm;
+        ``len(history)`` if it never gets there, 0 if placo refuses a solve (unproven:
+        the wait counts against the controller)."""
+        robot = self.robot
+        model = robot.wrapper.model
+        lower, upper = model.lowerPositionLimit, model.upperPositionLimit
+        a_step = robot.a_max * self.solver.dt**2
+        q, step = history[0][0].copy(), history[0][2].copy()
+        robot.set_q(q)
+        try:
+            for k, (_, goals, _) in enumerate(history[1:], start=1):
+                for task, T in zip(self.tasks, goals):
+                    task.T_world_frame = T
+                lower[robot.q_cols] = np.clip(q + step - a_step, robot.q_lower, robot.q_upper)
+                upper[robot.q_cols] = np.clip(q + step + a_step, robot.q_lower, robot.q_upper)
+                try:
+                    self.solver.solve(True)
+                except RuntimeError:  # it cannot brake at the margin: let it stop dead
+                    lower[robot.q_cols], upper[robot.q_cols] = robot.q_lower, robot.q_upper
+                    try:
+                        self.solver.solve(True)
+                    except RuntimeError:
+                        self.infeasible += 1
+                        return 0
+                robot.wrapper.update_kinematics()
+                q_next = robot.get_q()
+                q, step = q_next, q_next - q
+                if self._residual_now(goals) <= 1.0:
+                    return k
+            return len(history)
+        finally:
+            lower[robot.q_cols], upper[robot.q_cols] = robot.q_lower, robot.q_upper
+
+    def _residual_now(self, T_world_goal: np.ndarray) -> float:
+        """:meth:`residual` of the reference model's present configuration."""
+        from qp_bimanual.geometry import pose_errors
+
+        wrapper, robot = self.robot.wrapper, self.robot
+        T_ee = np.array([wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
         position, angle = pose_errors(T_ee, T_world_goal)
         return max(position.max() / RECOVERED_POSITION, angle.max() / RECOVERED_ANGLE)
 
@@ -128,24 +196,29 @@ class _RecoveryJudge:
 
     def __init__(self, reach: _Reach, deadline: int, kind: str, detail: dict) -> None:
         self.reach, self.deadline, self.kind, self.detail = reach, deadline, kind, detail
-        self.history: list[tuple[np.ndarray, np.ndarray]] = []  # (q, goals) counted ticks
+        # (q, goals, last step) of the counted ticks
+        self.history: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.residuals: list[float] = []  # the reference's, per STRIDE samples
+        self.chased: int | None = None  # [ticks] the reference's chase, once asked
 
-    def count(self, q: np.ndarray, T_world_goal: np.ndarray) -> None:
-        """One counted tick (hands valid, no mode engaged, not yet tracking)."""
-        self.history.append((q, T_world_goal))
+    def count(self, q: np.ndarray, T_world_goal: np.ndarray, step: np.ndarray) -> None:
+        """One counted tick (hands valid, no mode engaged or fading, not yet
+        tracking): the command's q, the goals and the step that reached q [rad]."""
+        self.history.append((q, T_world_goal, step))
         if len(self.history) > self.deadline:
             # a long wait: sample reachability over the history up to now
             while len(self.residuals) * self.STRIDE < len(self.history):
-                q_k, goals = self.history[len(self.residuals) * self.STRIDE]
+                q_k, goals, _ = self.history[len(self.residuals) * self.STRIDE]
                 self.residuals.append(self.reach.residual(q_k, goals))
 
-    def waited(self, share: float) -> int:
-        """[ticks] counted with reachable goals (all, for a wait within the deadline)."""
+    def waited(self, share: float, ticks: int | None = None) -> int:
+        """[ticks] counted with reachable goals among the wait's first ``ticks`` (all of
+        them by default; every tick, for a wait within the deadline)."""
+        n = len(self.history) if ticks is None else min(ticks, len(self.history))
         if len(self.history) <= self.deadline:
-            return len(self.history)
+            return n
         return sum(
-            min(self.STRIDE, len(self.history) - i * self.STRIDE)
+            max(0, min(self.STRIDE, n - i * self.STRIDE))
             for i, residual in enumerate(self.residuals)
             if residual <= share
         )
@@ -153,7 +226,10 @@ class _RecoveryJudge:
     def verdict(self, ended_by_burst: bool, share: float) -> str:
         """The wait's verdict, as it ends by tracking or (``ended_by_burst``) not."""
         if self.waited(share) > self.deadline:
-            return "not_recovered"
+            if self.chased is None:
+                self.chased = self.reach.chase(self.history)
+            # the goals outran the reference too: no arm with these limits was in time
+            return "outrun" if self.waited(share, self.chased) > self.deadline else "not_recovered"
         if not ended_by_burst:
             return "recovered"
         return "out_of_reach" if len(self.history) > self.deadline else "interrupted"
@@ -198,6 +274,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "bursts": 0,
         "recovered": 0,
         "not_recovered": 0,
+        "outrun": 0,
         "out_of_reach": 0,
         "interrupted": 0,
         "recovered_after_unreachable": 0,
@@ -214,7 +291,8 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     judge: _RecoveryJudge | None = None  # the wait after the last burst, if any
     last_burst = None
     unreachable_ticks = 0
-    strict = dict.fromkeys(("recovered", "not_recovered", "out_of_reach", "interrupted"), 0)
+    verdicts = ("recovered", "not_recovered", "outrun", "out_of_reach", "interrupted")
+    strict = dict.fromkeys(verdicts, 0)
 
     def judged(judge: _RecoveryJudge, ended_by_burst: bool, k: int) -> None:
         nonlocal unreachable_ticks
@@ -229,8 +307,17 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             counts["recovered_after_unreachable"] += 1  # on time only counting reachable
         if verdict == "not_recovered":
             failed_recoveries[judge.kind] = failed_recoveries.get(judge.kind, 0) + 1
-            if len(late) < 40:
-                late.append(dict(judge.detail, burst=judge.kind, judged_tick=k))
+        if verdict in ("not_recovered", "outrun") and len(late) < 40:
+            chase = judge.chased  # [ticks] the chasing reference's wait
+            late.append(
+                dict(
+                    judge.detail,
+                    burst=judge.kind,
+                    judged_tick=k,
+                    verdict=verdict,
+                    reference_wait_ticks=chase,
+                )
+            )
 
     t0 = time.perf_counter()
     for k, tick in enumerate(AdversarialStream(seed, dt).ticks(ticks)):
@@ -300,8 +387,8 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             if tracking:
                 judged(judge, False, k)
                 judge = None
-            elif d.mode is None and valid:
-                judge.count(q, np.array(command.T_world_goal))
+            elif d.mode is None and not d.mode_blend and valid:  # no mode, none fading
+                judge.count(q, np.array(command.T_world_goal), step)
                 if len(judge.history) == deadline + 1:
                     judge.detail["error_at_deadline"] = _errors(command)
     wall = time.perf_counter() - t0
@@ -316,6 +403,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "failed_recoveries_by_kind": failed_recoveries,
         "recovery_ticks": recovery_ticks,
         "unreachable_s": unreachable_ticks * dt,
+        "reference_infeasible": reach.infeasible,
         "verdicts_reach_share_1": strict,
         "first_clearance_violations": violations,
         "first_late_recoveries": late,

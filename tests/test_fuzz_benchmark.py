@@ -23,14 +23,19 @@ def fuzz_ticks():
 
 class _Reach:
     """The reference meets the goals from tick ``from_tick`` of the wait on (the tick
-    is q[0]), and ends at ``edge`` of the tolerance before."""
+    is q[0]), and ends at ``edge`` of the tolerance before; chasing the wait's goals it
+    comes within the tolerance after ``chase_ticks`` (default: at once)."""
 
-    def __init__(self, from_tick: float, edge: float = 3.0) -> None:
+    def __init__(self, from_tick: float, edge: float = 3.0, chase_ticks: int = 1) -> None:
         self.from_tick, self.edge, self.calls = from_tick, edge, 0
+        self.chase_ticks = chase_ticks
 
     def residual(self, q: np.ndarray, goals: np.ndarray) -> float:
         self.calls += 1
         return 0.0 if q[0] >= self.from_tick else self.edge
+
+    def chase(self, history: list) -> int:
+        return min(self.chase_ticks, len(history))
 
 
 def _wait(
@@ -38,7 +43,7 @@ def _wait(
 ) -> str:
     judge = fuzz_ticks._RecoveryJudge(reach, DEADLINE, "teleport", {})
     for k in range(ticks):
-        judge.count(np.array([float(k)]), np.eye(4)[None])
+        judge.count(np.array([float(k)]), np.eye(4)[None], np.zeros(1))
     return judge.verdict(ended_by_burst, share)
 
 
@@ -70,3 +75,59 @@ def test_goals_the_reference_meets_only_at_the_edge_count_at_share_one(fuzz_tick
     assert fuzz_ticks.REACH_SHARE == 0.5
     assert _wait(fuzz_ticks, _Reach(from_tick=np.inf, edge=0.8), 60, True) == "out_of_reach"
     assert _wait(fuzz_ticks, _Reach(np.inf, edge=0.8), 60, True, share=1.0) == "not_recovered"
+
+
+def test_the_reference_keeps_the_self_collision_margin(fuzz_ticks) -> None:
+    """A goal behind the torso: the reference stops at the margin (exact clearance, on a
+    monitor of its own) and calls the goal unreachable. The control: with placo's
+    default, a soft constraint, the same reference drives the arm into the torso."""
+    from qp_bimanual.robot import load_robot
+    from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor
+
+    robot = load_robot("qpb-torso")
+    monitor, margin = ClearanceMonitor(robot), robot.description.self_collision.margin
+    q = robot.q_ready.copy()
+    robot.set_q(q)
+    robot.wrapper.update_kinematics()
+    goals = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
+    goals[0, :3, 3] = [0.15, 0.0, 1.0]  # [m] inside the torso's margin
+    hard, soft = fuzz_ticks._Reach(), fuzz_ticks._Reach("soft")
+    q_hard, solved = hard.run(q, goals)
+    assert solved
+    assert monitor.clearance_at(q_hard) >= margin - CLEARANCE_TOLERANCE
+    assert hard.residual(q, goals) > 2.0  # more than 20 mm short: not reachable
+    q_soft, _ = soft.run(q, goals)
+    assert monitor.clearance_at(q_soft) < 0.5 * margin
+
+
+def test_a_late_wait_is_outrun_only_when_the_chasing_reference_is_late_too(fuzz_ticks) -> None:
+    assert _wait(fuzz_ticks, _Reach(from_tick=0, chase_ticks=DEADLINE), 60) == "not_recovered"
+    assert _wait(fuzz_ticks, _Reach(from_tick=0, chase_ticks=DEADLINE + 1), 60) == "outrun"
+    # the chase is clocked like the controller: only ticks with reachable goals count
+    late_chase = _Reach(from_tick=20, chase_ticks=DEADLINE + 10)
+    assert _wait(fuzz_ticks, late_chase, 80) == "not_recovered"
+    assert _wait(fuzz_ticks, _Reach(from_tick=20, chase_ticks=DEADLINE + 25), 80) == "outrun"
+
+
+def test_the_chasing_reference_catches_a_slow_goal_and_not_a_fast_one(fuzz_ticks) -> None:
+    """The right hand's goal 40 mm off, then moving along y at 0.05 m/s (caught
+    within a few ticks) or at 5 m/s (faster than the arm's joints can go)."""
+    from qp_bimanual.robot import load_robot
+
+    robot = load_robot("qpb-torso")
+    q = robot.q_ready.copy()
+    robot.set_q(q)
+    robot.wrapper.update_kinematics()
+    T_ee = np.array([robot.wrapper.get_T_world_frame(robot.ee_frame(s)) for s in (0, 1)])
+    reach, dt = fuzz_ticks._Reach(), 0.01
+    waits = {}
+    for speed in (0.05, 5.0):  # [m/s]
+        history = []
+        for k in range(60):
+            goals = T_ee.copy()
+            goals[0, 0, 3] += 0.04  # [m]
+            goals[0, 1, 3] += speed * dt * k
+            history.append((q, goals, np.zeros_like(q)))
+        waits[speed] = reach.chase(history)
+    assert waits[0.05] < 20
+    assert waits[5.0] == 60
