@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Every figure of docs/classifier/README.md, from scratch (about 3 h on 2 cores).
+# Every figure of docs/classifier/README.md, from scratch (about six hours on 2 cores).
 # Run from an empty working folder: bash /path/to/docs/classifier/reproduce.sh
 set -euo pipefail
 DOCS="$(cd "$(dirname "$0")" && pwd)"
@@ -273,3 +273,33 @@ for task in trash_bin open_bottle plates cups breakfast; do
 done
 qp-bimanual study breakfast --seeds 20 --jobs 2 --classifier lstm \
   --json "$W/study/shipped_breakfast.json" > "$W/study/shipped_breakfast.md"
+# 10. Ninth round: step 9's model_ABCS_h64 moved onto the operator clock and fine-tuned
+#     like step 7's model_ABCS_op (not shipped); then its file's vote floor set to 0.3 s,
+#     and hysteresis on its vote.
+H="$DOCS/h64_operator_clock"
+mkdir -p "$H"
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 --init model_ABCS_h64.npz --clock operator --loss ce --epochs 5 \
+  --learning-rate 1e-3 --augment 1 --out model_ABCS_h64_op.npz
+python -c "import dataclasses as d; from qp_bimanual.classifier import load_checkpoint as l
+c = l('model_ABCS_h64_op.npz'); d.replace(c, vote_floor_s=0.3).save('model_ABCS_h64_op_floor0.3.npz')"
+for m in h64_op h64_op_floor0.3; do
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model model_ABCS_$m.npz ${f}_test --json "$H/${m}_on_$f.json"
+  done
+  qp-bimanual evaluate-classifier --model model_ABCS_$m.npz scen_cl --by-file --sweep \
+    --json "$H/${m}_on_scenarios.json"
+  for f in B C; do
+    qp-bimanual evaluate-classifier --model model_ABCS_$m.npz ${f}_test --sweep \
+      --json "$H/${m}_on_${f}_sweep.json"
+  done
+done
+for sm in 0.15 0.3; do
+  for f in A B; do
+    qp-bimanual evaluate-classifier --model model_ABCS_h64_op.npz ${f}_test --switch-margin $sm \
+      --json "$H/h64_op_sm${sm}_on_$f.json"
+  done
+done
+qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm \
+  --model model_ABCS_h64_op.npz --json "$H/h64_op_breakfast_mirror0.2.json" \
+  > "$H/h64_op_breakfast_mirror0.2.md"
