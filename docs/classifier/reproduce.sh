@@ -303,3 +303,15 @@ done
 qp-bimanual study breakfast --seeds 10 --mirror-coupling 0.2 --classifier lstm \
   --model model_ABCS_h64_op.npz --json "$H/h64_op_breakfast_mirror0.2.json" \
   > "$H/h64_op_breakfast_mirror0.2.md"
+# the same two stages as step 9 on the operator clock from random weights
+qp-bimanual train --data $A $B $C --out model_ABC_h64_opscratch.npz --loss ce --epochs 15 \
+  --augment 1 --hidden 64 --clock operator
+qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+  --weight S_breakfast=5 --init model_ABC_h64_opscratch.npz --loss ce --epochs 5 \
+  --learning-rate 1e-3 --augment 1 --out model_ABCS_h64_opscratch.npz
+for f in A B C; do
+  qp-bimanual evaluate-classifier --model model_ABCS_h64_opscratch.npz ${f}_test \
+    --json "$H/h64_opscratch_on_$f.json"
+done
+qp-bimanual evaluate-classifier --model model_ABCS_h64_opscratch.npz scen_cl --by-file --sweep \
+  --json "$H/h64_opscratch_on_scenarios.json"
