@@ -37,12 +37,13 @@ of the controller's own counters:
   too (:meth:`_Reach.chase`). Verdicts:
   ``recovered``; ``not_recovered`` (more than 0.5 s of reachable goals, including
   waits cut short by the next burst, where the chasing reference was in time);
-  ``outrun`` (late, and so was the chasing reference: the goals outran every arm with
-  these velocity and acceleration limits); ``out_of_reach`` (the next burst came
-  before the goals had been reachable for 0.5 s of a longer wait); ``interrupted``
-  (the next burst came first, under 0.5 s counted). Of the recovered,
-  ``recovered_after_unreachable`` counts those on time only because unreachable ticks
-  were not counted.
+  ``outrun`` (late, and so was the chasing reference, an arm with the same velocity
+  and acceleration limits: greedy differential IK, no planner, so this says the
+  controller was not the slower of the two, not that no arm could); ``out_of_reach``
+  (the next burst came before the goals had been reachable for 0.5 s of a longer
+  wait); ``interrupted`` (the next burst came first, under 0.5 s counted). Of the
+  recovered, ``recovered_after_unreachable`` counts those on time only because
+  unreachable ticks were not counted.
 
 Exit status 1 when any violation, exception or non-finite command occurred.
 """
@@ -144,7 +145,7 @@ class _Reach:
         a_max·dt² of the last, through the model's position bounds as the controller's
         backend does). It does not brake for the joint limits or the margin: where the
         acceleration bound leaves no step that keeps the margin it stops dead (the solve
-        again without that bound), so it can only be faster than a real arm;
+        again without that bound), which no real arm can;
         ``len(history)`` if it never gets there, 0 if placo refuses a solve (unproven:
         the wait counts against the controller)."""
         robot = self.robot
@@ -228,7 +229,7 @@ class _RecoveryJudge:
         if self.waited(share) > self.deadline:
             if self.chased is None:
                 self.chased = self.reach.chase(self.history)
-            # the goals outran the reference too: no arm with these limits was in time
+            # the goals outran the reference arm (same limits) too
             return "outrun" if self.waited(share, self.chased) > self.deadline else "not_recovered"
         if not ended_by_burst:
             return "recovered"
