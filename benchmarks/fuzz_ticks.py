@@ -39,7 +39,11 @@ of the controller's own counters:
   waits cut short by the next burst, where the chasing reference was in time);
   ``outrun`` (late, and so was the chasing reference, an arm with the same velocity
   and acceleration limits: greedy differential IK, no planner, so this says the
-  controller was not the slower of the two, not that no arm could); ``out_of_reach``
+  controller was not the slower of the two, not that no arm could); ``standoff``
+  (late, the chasing reference in time, but not once it keeps the least stand-off
+  from self-collision the controller keeps at rest, ``_least_standoff``: the goals
+  were in time only for an arm that comes closer to the margin than the controller's
+  collision rows let it); ``out_of_reach``
   (the next burst came before the goals had been reachable for 0.5 s of a longer
   wait); ``interrupted`` (the next burst came first, under 0.5 s counted). Of the
   recovered, ``recovered_after_unreachable`` counts those on time only because
@@ -68,6 +72,20 @@ RECOVERED_ANGLE = math.radians(5.0)  # [rad]
 # stand-off (a few mm beyond the margin) decides. Verdicts at share 1 are reported too.
 REACH_SHARE = 0.5  # [-]
 SLACK = 1e-9  # [rad]
+
+
+def _least_standoff(robot) -> float:
+    """[m] The least distance beyond the margin at which the controller's collision rows
+    hold a pair of the robot at rest: their linearisation buffer b + s·Σ_j c_ab,j
+    a_max,j dt² (:func:`~qp_bimanual.tasks.limits.braking_row_bounds`: the step box at
+    rest is ±a_max·dt²), least over the pairs."""
+    from qp_bimanual.controller import ControllerConfig
+    from qp_bimanual.safety import ClearanceMonitor
+    from qp_bimanual.tasks.limits import LINEARISATION_BUFFER, LINEARISATION_SHARE
+
+    a_step = robot.a_max * ControllerConfig().dt ** 2
+    motion = ClearanceMonitor(robot).coefficients @ a_step  # (P,) [m]
+    return float(LINEARISATION_BUFFER + LINEARISATION_SHARE * motion.min())
 
 
 class _Reach:
@@ -108,10 +126,13 @@ class _Reach:
         # passed through the margin (to 1 mm of clearance) and called goals behind it
         # reachable. "soft" stays selectable for the test that shows it.
         collisions.configure("self_collisions", collision_priority, 1.0)
-        collisions.self_collisions_margin = robot.description.self_collision.margin
+        self.margin = robot.description.self_collision.margin  # [m]
+        collisions.self_collisions_margin = self.margin
         collisions.self_collisions_trigger = robot.description.self_collision.trigger
+        self.collisions = collisions
         solver.add_regularization_task(1e-6)
         self.infeasible = 0  # solves placo refused (hard rows infeasible from q)
+        self.standoff = _least_standoff(robot)  # [m]
 
     def run(self, q: np.ndarray, T_world_goal: np.ndarray) -> tuple[np.ndarray, bool]:
         """(configuration the reference ends at, whether every solve succeeded), from
@@ -137,7 +158,9 @@ class _Reach:
             return 0.0  # unproven: the wait counts against the controller
         return self._residual_now(T_world_goal)
 
-    def chase(self, history: list[tuple[np.ndarray, np.ndarray, np.ndarray]]) -> int:
+    def chase(
+        self, history: list[tuple[np.ndarray, np.ndarray, np.ndarray]], standoff: bool = False
+    ) -> int:
         """[ticks] the reference needs to come within the recovery tolerance of goals
         that move as they did in a wait's ``history`` [(q, goals, last step)]: from its
         first configuration and step, one solve a tick toward that tick's goals, as an
@@ -145,7 +168,8 @@ class _Reach:
         a_max·dt² of the last, through the model's position bounds as the controller's
         backend does). It does not brake for the joint limits or the margin: where the
         acceleration bound leaves no step that keeps the margin it stops dead (the solve
-        again without that bound), which no real arm can;
+        again without that bound), which no real arm can. With ``standoff`` it keeps
+        :attr:`standoff` beyond the margin, the least the controller keeps.
         ``len(history)`` if it never gets there, 0 if placo refuses a solve (unproven:
         the wait counts against the controller)."""
         robot = self.robot
@@ -154,6 +178,7 @@ class _Reach:
         a_step = robot.a_max * self.solver.dt**2
         q, step = history[0][0].copy(), history[0][2].copy()
         robot.set_q(q)
+        self.collisions.self_collisions_margin = self.margin + (self.standoff if standoff else 0.0)
         try:
             for k, (_, goals, _) in enumerate(history[1:], start=1):
                 for task, T in zip(self.tasks, goals):
@@ -177,6 +202,7 @@ class _Reach:
             return len(history)
         finally:
             lower[robot.q_cols], upper[robot.q_cols] = robot.q_lower, robot.q_upper
+            self.collisions.self_collisions_margin = self.margin
 
     def _residual_now(self, T_world_goal: np.ndarray) -> float:
         """:meth:`residual` of the reference model's present configuration."""
@@ -201,6 +227,7 @@ class _RecoveryJudge:
         self.history: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
         self.residuals: list[float] = []  # the reference's, per STRIDE samples
         self.chased: int | None = None  # [ticks] the reference's chase, once asked
+        self.chased_standoff: int | None = None  # [ticks] the same keeping the stand-off
 
     def count(self, q: np.ndarray, T_world_goal: np.ndarray, step: np.ndarray) -> None:
         """One counted tick (hands valid, no mode engaged or fading, not yet
@@ -229,8 +256,13 @@ class _RecoveryJudge:
         if self.waited(share) > self.deadline:
             if self.chased is None:
                 self.chased = self.reach.chase(self.history)
-            # the goals outran the reference arm (same limits) too
-            return "outrun" if self.waited(share, self.chased) > self.deadline else "not_recovered"
+            if self.waited(share, self.chased) > self.deadline:
+                return "outrun"  # the goals outran the reference arm (same limits) too
+            if self.chased_standoff is None:
+                self.chased_standoff = self.reach.chase(self.history, standoff=True)
+            # in time only by coming closer to self-collision than the controller may
+            late = self.waited(share, self.chased_standoff) > self.deadline
+            return "standoff" if late else "not_recovered"
         if not ended_by_burst:
             return "recovered"
         return "out_of_reach" if len(self.history) > self.deadline else "interrupted"
@@ -276,6 +308,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
         "recovered": 0,
         "not_recovered": 0,
         "outrun": 0,
+        "standoff": 0,
         "out_of_reach": 0,
         "interrupted": 0,
         "recovered_after_unreachable": 0,
@@ -292,14 +325,15 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
     judge: _RecoveryJudge | None = None  # the wait after the last burst, if any
     last_burst = None
     unreachable_ticks = 0
-    verdicts = ("recovered", "not_recovered", "outrun", "out_of_reach", "interrupted")
+    verdicts = ("recovered", "not_recovered", "outrun", "standoff", "out_of_reach", "interrupted")
     strict = dict.fromkeys(verdicts, 0)
 
     def judged(judge: _RecoveryJudge, ended_by_burst: bool, k: int) -> None:
         nonlocal unreachable_ticks
         verdict = judge.verdict(ended_by_burst, REACH_SHARE)
         counts[verdict] += 1
-        strict[judge.verdict(ended_by_burst, 1.0)] += 1
+        verdict_share_1 = judge.verdict(ended_by_burst, 1.0)
+        strict[verdict_share_1] += 1
         waited = judge.waited(REACH_SHARE)
         unreachable_ticks += len(judge.history) - waited
         if verdict in ("recovered", "not_recovered"):
@@ -308,15 +342,17 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             counts["recovered_after_unreachable"] += 1  # on time only counting reachable
         if verdict == "not_recovered":
             failed_recoveries[judge.kind] = failed_recoveries.get(judge.kind, 0) + 1
-        if verdict in ("not_recovered", "outrun") and len(late) < 40:
-            chase = judge.chased  # [ticks] the chasing reference's wait
+        late_kinds = ("not_recovered", "outrun", "standoff")
+        if (verdict in late_kinds or verdict_share_1 in late_kinds) and len(late) < 40:
             late.append(
                 dict(
                     judge.detail,
                     burst=judge.kind,
                     judged_tick=k,
                     verdict=verdict,
-                    reference_wait_ticks=chase,
+                    verdict_reach_share_1=verdict_share_1,
+                    reference_wait_ticks=judge.chased,  # [ticks] the chasing reference's
+                    standoff_reference_wait_ticks=judge.chased_standoff,
                 )
             )
 

@@ -65,6 +65,7 @@ from qp_bimanual.errors import ConfigError
 from qp_bimanual.geometry import pose_between
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.hold_onset import HoldOnset, MotionHistory
+from qp_bimanual.jit import kernel
 from qp_bimanual.robot.loader import LoadedRobot
 from qp_bimanual.tasks import (
     Constraint,
@@ -234,13 +235,49 @@ class AssistanceConfig:
         SeekingPriority(Side.LEFT, self.seeking_ratio)  # validates the ratio
 
 
-def _relative_pose(T_world: np.ndarray) -> np.ndarray:
-    """T_right_left = T_world_right⁻¹ T_world_left (4, 4) of a (2, 4, 4) pose pair."""
-    R, p = T_world[Side.RIGHT, :3, :3], T_world[Side.RIGHT, :3, 3]
-    out = np.eye(4)
-    out[:3, :3] = R.T @ T_world[Side.LEFT, :3, :3]
-    out[:3, 3] = R.T @ (T_world[Side.LEFT, :3, 3] - p)
-    return out
+@kernel
+def _relative_motion(
+    T_world_goal: np.ndarray,
+    T_rel_prev: np.ndarray,
+    velocity: np.ndarray,
+    first: bool,
+    dt: float,
+    a: float,
+) -> tuple[bool, float, float]:
+    """One tick of the goals' low-passed relative motion, in place: the right-to-left
+    pose T_rel = T_world_right⁻¹ T_world_left (into ``T_rel_prev``, (4, 4)), and the
+    velocity rows of ``velocity`` (2, 3) moved a share ``a`` toward this tick's
+    (T_rel.p − T_prev.p)/dt [m/s] and vee(R_prevᵀ R_rel)/dt [rad/s] (a tick's turn is
+    small: its rotation vector ≈ vee). Returns (finite, |v| [m/s], |ω| [rad/s]); a
+    non-finite pose changes nothing, and on the ``first`` tick only the pose is kept.
+    ``T_world_goal`` (2, 4, 4) is indexed by :class:`Side` (a kernel: LEFT 0, RIGHT 1)."""
+    R_rel, p_rel = np.empty((3, 3)), np.empty(3)
+    for i in range(3):
+        p_rel[i] = 0.0
+        for k in range(3):
+            p_rel[i] += T_world_goal[1, k, i] * (T_world_goal[0, k, 3] - T_world_goal[1, k, 3])
+            R_rel[i, k] = 0.0
+            for m in range(3):
+                R_rel[i, k] += T_world_goal[1, m, i] * T_world_goal[0, m, k]
+    if not (np.all(np.isfinite(R_rel)) and np.all(np.isfinite(p_rel))):
+        return False, 0.0, 0.0
+    if not first:
+        dR = np.zeros((3, 3))  # R_prevᵀ R_rel
+        for i in range(3):
+            for k in range(3):
+                for m in range(3):
+                    dR[i, k] += T_rel_prev[m, i] * R_rel[m, k]
+        turn = (dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1])
+        for i in range(3):
+            velocity[0, i] += a * ((p_rel[i] - T_rel_prev[i, 3]) / dt - velocity[0, i])
+            velocity[1, i] += a * (0.5 * turn[i] / dt - velocity[1, i])
+    for i in range(3):
+        T_rel_prev[i, 3] = p_rel[i]
+        for k in range(3):
+            T_rel_prev[i, k] = R_rel[i, k]
+    speed = math.sqrt(velocity[0, 0] ** 2 + velocity[0, 1] ** 2 + velocity[0, 2] ** 2)
+    turn_speed = math.sqrt(velocity[1, 0] ** 2 + velocity[1, 1] ** 2 + velocity[1, 2] ** 2)
+    return True, speed, turn_speed
 
 
 def _check_nonnegative(obj: object, names: tuple[str, ...]) -> None:
@@ -367,8 +404,10 @@ class AssistancePolicy:
         self.blend: dict[str, float] = dict.fromkeys(MODE_KEYS, 0.0)  # smoothstep of it
         self.mode: str | None = None
         self._handover_time = 0.0  # [s] since the self-handover mode engaged
-        self._T_rel_goal_prev: np.ndarray | None = None  # right-to-left goal pose, last tick
-        self._relative_velocity = (np.zeros(3), np.zeros(3))  # low-passed [m/s], [rad/s]
+        self._T_rel_goal_prev = np.eye(4)  # right-to-left goal pose, last tick
+        self._relative_seen = False  # whether _T_rel_goal_prev holds one yet
+        # low-passed relative velocity of the goals: rows linear [m/s], angular [rad/s]
+        self._relative_velocity = np.zeros((2, 3))
         self._idle = True  # no mode engaged or fading: the task weights are mimicry's
         self._time = 0.0  # [s] since the start
         onset = config.hold_onset
@@ -393,22 +432,16 @@ class AssistancePolicy:
         keep = self.config.fixed_offset_keep
         if keep is None or dt <= 0.0:
             return False
-        T_rel, T_prev = _relative_pose(T_world_goal), self._T_rel_goal_prev
-        if not np.all(np.isfinite(T_rel)):
+        first = not self._relative_seen
+        finite, speed, turn_speed = _relative_motion(
+            T_world_goal, self._T_rel_goal_prev, self._relative_velocity, first, dt,
+            min(1.0, dt / KEEP_FILTER_TIME),
+        )  # fmt: skip
+        if not finite:
             return False
-        self._T_rel_goal_prev = T_rel
-        if T_prev is None:
-            return True  # the first tick of the mode: no motion seen yet
-        velocity = (T_rel[:3, 3] - T_prev[:3, 3]) / dt
-        dR = T_prev[:3, :3].T @ T_rel[:3, :3]  # a tick's turn: its rotation vector ≈ vee(dR)
-        turn = 0.5 * np.array([dR[2, 1] - dR[1, 2], dR[0, 2] - dR[2, 0], dR[1, 0] - dR[0, 1]]) / dt
-        # low-pass the velocity *vectors* (a low-passed speed would keep the tremor's mean)
-        a = min(1.0, dt / KEEP_FILTER_TIME)
-        v, w = self._relative_velocity
-        v += a * (velocity - v)
-        w += a * (turn - w)
-        self._relative_velocity = (v, w)
-        return float(np.linalg.norm(v)) < keep[0] and float(np.linalg.norm(w)) < keep[1]
+        self._relative_seen = True
+        # the first tick of the mode: no motion seen yet
+        return first or (speed < keep[0] and turn_speed < keep[1])
 
     def _activate(
         self, mode: str, T_world_goal: np.ndarray, T_world_ee: np.ndarray, back_date: bool
@@ -418,8 +451,8 @@ class AssistancePolicy:
         (``hold_onset``)."""
         if mode == FIXED_OFFSET:
             self.fixed_offset.latch(T_world_goal, T_world_ee)
-            self._T_rel_goal_prev = None
-            self._relative_velocity = (np.zeros(3), np.zeros(3))
+            self._relative_seen = False
+            self._relative_velocity[:] = 0.0
         elif mode == SELF_HANDOVER:
             self._handover_time = 0.0
             if self._ramp[SELF_HANDOVER] == 0.0:  # a fresh episode: warm start at the goals

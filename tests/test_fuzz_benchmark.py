@@ -24,18 +24,26 @@ def fuzz_ticks():
 class _Reach:
     """The reference meets the goals from tick ``from_tick`` of the wait on (the tick
     is q[0]), and ends at ``edge`` of the tolerance before; chasing the wait's goals it
-    comes within the tolerance after ``chase_ticks`` (default: at once)."""
+    comes within the tolerance after ``chase_ticks`` (default: at once), keeping the
+    stand-off after ``standoff_ticks`` (default: the same)."""
 
-    def __init__(self, from_tick: float, edge: float = 3.0, chase_ticks: int = 1) -> None:
+    def __init__(
+        self,
+        from_tick: float,
+        edge: float = 3.0,
+        chase_ticks: int = 1,
+        standoff_ticks: int | None = None,
+    ) -> None:
         self.from_tick, self.edge, self.calls = from_tick, edge, 0
         self.chase_ticks = chase_ticks
+        self.standoff_ticks = chase_ticks if standoff_ticks is None else standoff_ticks
 
     def residual(self, q: np.ndarray, goals: np.ndarray) -> float:
         self.calls += 1
         return 0.0 if q[0] >= self.from_tick else self.edge
 
-    def chase(self, history: list) -> int:
-        return min(self.chase_ticks, len(history))
+    def chase(self, history: list, standoff: bool = False) -> int:
+        return min(self.standoff_ticks if standoff else self.chase_ticks, len(history))
 
 
 def _wait(
@@ -109,6 +117,20 @@ def test_a_late_wait_is_outrun_only_when_the_chasing_reference_is_late_too(fuzz_
     assert _wait(fuzz_ticks, _Reach(from_tick=20, chase_ticks=DEADLINE + 25), 80) == "outrun"
 
 
+def test_a_late_wait_is_standoff_only_when_the_chase_needs_the_controllers_standoff(
+    fuzz_ticks,
+) -> None:
+    """In time only for a reference that comes closer to self-collision than the
+    controller may: ``standoff``; the negative control: the chase keeping the stand-off
+    in time too leaves it ``not_recovered``, and a late plain chase stays ``outrun``."""
+    in_time, late = DEADLINE, DEADLINE + 1
+    assert _wait(fuzz_ticks, _Reach(0, chase_ticks=5, standoff_ticks=late), 60) == "standoff"
+    assert _wait(fuzz_ticks, _Reach(0, chase_ticks=5, standoff_ticks=in_time), 60) == (
+        "not_recovered"
+    )
+    assert _wait(fuzz_ticks, _Reach(0, chase_ticks=late, standoff_ticks=late), 60) == "outrun"
+
+
 def test_the_chasing_reference_catches_a_slow_goal_and_not_a_fast_one(fuzz_ticks) -> None:
     """The right hand's goal 40 mm off, then moving along y at 0.05 m/s (caught
     within a few ticks) or at 5 m/s (faster than the arm's joints can go)."""
@@ -131,3 +153,37 @@ def test_the_chasing_reference_catches_a_slow_goal_and_not_a_fast_one(fuzz_ticks
         waits[speed] = reach.chase(history)
     assert waits[0.05] < 20
     assert waits[5.0] == 60
+
+
+def test_the_standoff_chase_keeps_what_the_controller_keeps(fuzz_ticks) -> None:
+    """Hands pushed through each other and held: the controller holds its arms at least
+    the least stand-off beyond the margin (the stand-off is a property of its rows, not
+    of the judge), and so does the chasing reference with ``standoff``; without it the
+    reference closes to the margin (the control)."""
+    from conftest import REST_HANDS, hand_frame
+
+    from qp_bimanual.controller import ControllerConfig, SharedController
+    from qp_bimanual.robot import load_robot
+    from qp_bimanual.safety import ClearanceMonitor
+
+    robot = load_robot("qpb-torso")
+    controller, exact = SharedController(robot, ControllerConfig()), ClearanceMonitor(robot)
+    margin, reach = controller.self_collision.margin, fuzz_ticks._Reach()
+    assert 0.001 < reach.standoff < margin
+    hands = REST_HANDS.copy()
+    history = []
+    for k in range(300):
+        pushed = min(k / 100, 1.0) * 0.25  # [m] each hand toward and past the other
+        hands[:, 1] = REST_HANDS[:, 1] - np.sign(REST_HANDS[:, 1]) * pushed
+        command = controller.step(hand_frame(k * 0.01, hands))
+        if k >= 200:  # at rest, pressed together
+            history.append((command.q, np.array(command.T_world_goal), command.dq * 0.01))
+    assert np.abs(command.dq).max() < 1e-3  # at rest
+    held = exact.clearance_at(command.q)
+    assert held >= margin + reach.standoff - 2e-4, held
+    ends = {}
+    for standoff in (False, True):
+        reach.chase(history, standoff=standoff)
+        ends[standoff] = exact.clearance_at(reach.robot.get_q())
+    assert ends[True] >= margin + reach.standoff - 2e-4, ends
+    assert ends[False] < margin + 0.5 * reach.standoff, ends

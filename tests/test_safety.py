@@ -543,13 +543,14 @@ def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() ->
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
     """Each numba kernel on the tick's path (the safety layer's, the LSTM step and vote,
-    the feature stream, the retargeter's map and the tracking errors) gives what its
-    plain-Python source gives (the source is what QP_BIMANUAL_NO_JIT=1 runs and what
-    the docstrings state)."""
+    the feature stream, the retargeter's map, the tracking errors and the policy's
+    carry-keeping filter) gives what its plain-Python source gives (the source is what
+    QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
     from qp_bimanual.backends.qp import _collision_half_spaces, _half_spaces
     from qp_bimanual.classifier.lstm import _lstm_step, _online_tick, _vote_push
     from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
     from qp_bimanual.geometry import mapped_pose, pose_errors
+    from qp_bimanual.policy import _relative_motion
     from qp_bimanual.safety import (
         braking_path,
         certified_to_rest,
@@ -622,6 +623,12 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
         ),  # fmt: skip
     ]
     # kernels that advance a state in place: results and the arrays they changed
+    goals = np.stack([pose, np.eye(4)])
+    goals[1, :3, 3] = [0.1, -0.2, 0.3]
+    for first in (True, False):
+        calls.append(
+            (_relative_motion, (goals, pose.copy(), rng.normal(0, 1, (2, 3)), first, dt, 0.1))
+        )
     ring, total = rng.uniform(0, 1, (5, 7)), rng.uniform(0, 3, 7)
     times = np.arange(5) * 0.1
     calls.append((_vote_push, (ring, times, total, 8, 5, 0.0, rng.uniform(0, 1, 7), 0.8)))
