@@ -136,6 +136,18 @@ def _data_weights(weights: Sequence[tuple[str, int]], data: Sequence[str]) -> di
     return out
 
 
+def _class_weight(text: str) -> tuple[str, float]:
+    """argparse ``type=``: ``LABEL=W``, an action label and its loss weight in (0, 100]."""
+    from qp_bimanual.actions import ACTION_LABELS
+
+    label, sep, weight = text.partition("=")
+    if not sep or label not in ACTION_LABELS:
+        raise argparse.ArgumentTypeError(
+            f"expected LABEL=W with LABEL one of {', '.join(ACTION_LABELS)}, got {text!r}"
+        )
+    return label, _number(0.0, 100.0, lo_open=True)(weight)
+
+
 _SEED = _integer(0, MAX_SEED)
 _JOBS = _integer(1, MAX_JOBS)
 _FRACTION = _number(0.0, 1.0, hi_open=True)
@@ -662,9 +674,13 @@ def cmd_train(args: argparse.Namespace) -> int:
         vote_floor = args.vote_floor or 0.0
         hidden = args.hidden or HIDDEN_SIZE
     # the settings are checked before any recording is read
+    from qp_bimanual.actions import ACTION_LABELS
+
+    chosen = dict(args.class_weight)
     config = TrainConfig(
         epochs=args.epochs,
         loss=args.loss,
+        class_weights=tuple(chosen.get(a, 1.0) for a in ACTION_LABELS) if chosen else (),
         seed=args.seed,
         rate_hz=rate_hz,
         vote_floor_seconds=vote_floor,
@@ -1094,6 +1110,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="draw the recordings of --data entry PATH N times per epoch (repeatable; "
         "default 1), e.g. to give a few recordings of your own task weight beside "
         "large generated sets",
+    )
+    tr.add_argument(
+        "--class-weight",
+        type=_class_weight,
+        action="append",
+        default=[],
+        metavar="LABEL=W",
+        help="weight of that action's steps in the cross-entropy (--loss ce; repeatable; "
+        "default 1), e.g. right_hand_seeking=2 for a class the model under-calls",
     )
     tr.add_argument(
         "--init",

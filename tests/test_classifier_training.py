@@ -250,3 +250,34 @@ def test_hidden_size_is_a_training_choice_the_model_file_carries(tmp_path) -> No
     for bad in (0, MAX_HIDDEN_SIZE + 1):
         with pytest.raises(ConfigError, match="hidden_size"):
             TrainConfig(hidden_size=bad)
+
+
+def test_a_class_weight_makes_the_model_call_that_class_more() -> None:
+    """The same tiny run with the seeking classes' cross-entropy weighted ×20: the model
+    calls seeking on at least twice as many held-out samples (the control: weights 1);
+    weights are refused for a loss they do not weight, or out of range."""
+    from qp_bimanual.actions import ACTION_LABELS
+    from qp_bimanual.classifier.evaluate import decide
+
+    seqs = [
+        sequence_from_trajectory(SimulatedOperatorSource(40.0, seed=s).trajectory, f"op{s}", 100.0)
+        for s in range(6)
+    ]
+    train_set, val, test = split_by_operator(seqs, 0.17, 0.17, seed=0)
+    seeking = [LABEL_INDEX["right_hand_seeking"], LABEL_INDEX["left_hand_seeking"]]
+    weights = tuple(20.0 if i in seeking else 1.0 for i in range(len(ACTION_LABELS)))
+    called = {}
+    for name, class_weights in (("plain", ()), ("weighted", weights)):
+        config = TrainConfig(
+            epochs=6, batch_size=8, chunk_seconds=6.0, loss="ce", class_weights=class_weights
+        )
+        checkpoint = train(train_set, [], config)
+        decisions = np.concatenate([decide(checkpoint, s) for s in test])
+        called[name] = np.isin(decisions, seeking).mean()
+    assert called["weighted"] >= 2.0 * called["plain"] + 0.02, called
+    with pytest.raises(ConfigError, match="use loss 'ce'"):
+        TrainConfig(loss="mse", class_weights=weights)
+    with pytest.raises(ConfigError, match="class_weights must be 7 numbers"):
+        TrainConfig(loss="ce", class_weights=(1.0, 2.0))
+    with pytest.raises(ConfigError, match="class_weights must be 7 numbers"):
+        TrainConfig(loss="ce", class_weights=(0.0,) * 7)

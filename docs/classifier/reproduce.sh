@@ -315,3 +315,21 @@ for f in A B C; do
 done
 qp-bimanual evaluate-classifier --model model_ABCS_h64_opscratch.npz scen_cl --by-file --sweep \
   --json "$H/h64_opscratch_on_scenarios.json"
+# 11. Tenth round: step 9's second stage again from model_ABC_h64.npz with the seeking
+#     classes' cross-entropy weighted ×2 and ×4 (`--class-weight`; not shipped).
+K="$DOCS/class_weight"
+mkdir -p "$K"
+for w in 2 4; do
+  qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+    --weight S_breakfast=5 --init model_ABC_h64.npz --loss ce --epochs 5 --learning-rate 1e-3 \
+    --augment 1 --class-weight right_hand_seeking=$w --class-weight left_hand_seeking=$w \
+    --threads 1 --jobs 1 --out model_ABCS_h64_seek$w.npz
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model model_ABCS_h64_seek$w.npz ${f}_test \
+      --json "$K/seek${w}_on_$f.json"
+  done
+  qp-bimanual evaluate-classifier --model model_ABCS_h64_seek$w.npz scen_cl --by-file \
+    --json "$K/seek${w}_on_scenarios.json"
+done
+python "$R4/false_switches.py" A_test B_test C_test scen_cl --model model_ABCS_h64_seek4.npz \
+  > "$K/seek4_false_switches.txt"

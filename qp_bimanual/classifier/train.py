@@ -74,6 +74,10 @@ class TrainConfig:
         hidden_size: LSTM units (SPEC section 4: 30). The step's arithmetic grows as
             H (H + F), but call overhead dominates it: 64 units measured 1.5x the step
             time of 30 (``benchmarks/bench_classifier.py``, side by side).
+        class_weights: per-class weights of the cross-entropy, in
+            :data:`~qp_bimanual.actions.ACTION_LABELS` order (empty: all 1; ``ce`` only):
+            the loss is Σ w_y ℓ / Σ w_y over the labelled steps, so a class the model
+            under-calls (seeking, the weakest class) can count more.
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
@@ -89,12 +93,28 @@ class TrainConfig:
     rate_hz: float = 100.0
     vote_floor_seconds: float = 0.0
     hidden_size: int = HIDDEN_SIZE
+    class_weights: tuple[float, ...] = ()
     seed: int = 0
     threads: int = 2
 
     def __post_init__(self) -> None:
         if self.loss not in LOSSES:
             raise ConfigError(f"TrainConfig.loss must be one of {LOSSES}, got {self.loss!r}")
+        if self.class_weights:
+            weights = self.class_weights
+            if len(weights) != len(ACTION_LABELS) or not all(
+                isinstance(w, (int, float)) and math.isfinite(w) and 0.0 < w <= 100.0
+                for w in weights
+            ):
+                raise ConfigError(
+                    f"TrainConfig.class_weights must be {len(ACTION_LABELS)} numbers in "
+                    f"(0, 100] (one per action, {ACTION_LABELS}), got {weights!r}"
+                )
+            if self.loss != "ce":
+                raise ConfigError(
+                    f"TrainConfig.class_weights weight the cross-entropy: use loss 'ce', "
+                    f"not {self.loss!r}"
+                )
         for name in ("epochs", "batch_size", "threads", "hidden_size"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ConfigError(f"TrainConfig.{name} must be an integer >= 1")
@@ -240,6 +260,9 @@ def train(
         mean, std = initial.feature_mean, initial.feature_std
         _import(torch, model, initial)
     optimiser = torch.optim.Adam(model.parameters(), lr=config.learning_rate)
+    class_weight = (
+        torch.tensor(config.class_weights, dtype=torch.float32) if config.class_weights else None
+    )
     lowest = config.final_learning_fraction * config.learning_rate
     best: tuple[float, dict, dict] | None = None
     history = []
@@ -269,7 +292,9 @@ def train(
             if not bool(mask.any()):
                 continue
             if config.loss == "ce":
-                loss = torch.nn.functional.cross_entropy(logits[mask], target[mask])
+                loss = torch.nn.functional.cross_entropy(
+                    logits[mask], target[mask], weight=class_weight
+                )
             elif config.loss == "vote":
                 loss = _vote_loss(torch, logits, target, mask, config.window)
             else:
