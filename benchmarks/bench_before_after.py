@@ -12,8 +12,9 @@ own code. The two processes take turns on each configuration's blocks of
 ``BLOCK_TICKS`` ticks (the first to go alternating) while the other waits on a pipe,
 so both versions see the same slow and fast phases of a shared machine. Whole runs
 taking turns do not: on the 2-core VM here five such pairs gave per-run tick ratios
-from 0.57 to 1.62 for one configuration; side by side, a configuration whose code did
-not change between the two versions gives 0.96–1.01. Prints each configuration's tick
+from 0.57 to 1.62 for one configuration. Side by side, configurations whose code did
+not change between the two versions gave 0.79–1.12 per run and 0.95–1.02 as the median
+of three runs: compare medians over several runs. Prints each configuration's tick
 median and p99 in both versions and their ratios (after / before); ``--json`` keeps
 every stage.
 """
