@@ -333,3 +333,5 @@ for w in 2 4; do
 done
 python "$R4/false_switches.py" A_test B_test C_test scen_cl --model model_ABCS_h64_seek4.npz \
   > "$K/seek4_false_switches.txt"
+python "$K/seeking_ends.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
+  > "$K/seeking_ends_h64.txt"
