@@ -77,7 +77,9 @@ class TrainConfig:
         class_weights: per-class weights of the cross-entropy, in
             :data:`~qp_bimanual.actions.ACTION_LABELS` order (empty: all 1; ``ce`` only):
             the loss is Σ w_y ℓ / Σ w_y over the labelled steps, so a class the model
-            under-calls (seeking, the weakest class) can count more.
+            under-calls can count more. (Measured on seeking, the weakest class: its
+            recall rises and the errors move to the classes it borders, docs/classifier,
+            tenth round.)
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
