@@ -10,7 +10,9 @@ motion above 10 % of the peak (the slow end of the reach), and whether the hand 
 moves there (above 2 % of the peak: a slow corrective submovement, which
 `labelling.md` includes in the seek) or not (a dwell at the target, which it makes
 ``null``). Then, for the model's false switches that decide ``null`` inside a seeking
-segment, how many come in that slow end.
+segment, how many come in that slow end, and for the others where in the reach they
+come: the share of the segment's time elapsed and the hand's speed then, as a share of
+the peak.
 """
 
 from __future__ import annotations
@@ -44,13 +46,15 @@ def _speed(t: np.ndarray, p: np.ndarray) -> np.ndarray:
 
 def slow_ends(
     path: str,
-) -> tuple[list[tuple[float, bool]], dict[str, list[tuple[float, float, float]]]]:
+) -> tuple[list[tuple[float, bool]], dict[str, list[tuple]], tuple[np.ndarray, dict]]:
     """Each seeking segment's slow end (its length [s], whether the hand still moves in
-    it), and per label the segments' (start, time of the last motion above MOVING of the
-    peak, end) [s]."""
+    it); per label the segments' (start, time of the last motion above MOVING of the
+    peak, end) [s] and peak speed [m/s]; the samples' times and each label's working-hand
+    speeds [m/s]."""
     trajectory = read_trajectory(path)
     t, labels = trajectory.t, np.asarray(trajectory.labels)
     ends, segments = [], {}
+    speeds = {}
     for side, index in SIDES.items():
         label = f"{side}_hand_seeking"
         v = _speed(t, trajectory.position[:, index])
@@ -63,17 +67,18 @@ def slow_ends(
             last = a + np.flatnonzero(v[a:b] > MOVING * peak)[-1]
             moving = bool(b - last > 2 and v[last + 2 : b].max() > STILL * peak)
             ends.append((float(t[b - 1] - t[last]), moving))
-            segments.setdefault(label, []).append((t[a], t[last], t[b - 1]))
-    return ends, segments
+            segments.setdefault(label, []).append((t[a], t[last], t[b - 1], peak))
+        speeds[f"{side}_hand_seeking"] = v
+    return ends, segments, (t, speeds)
 
 
 def main() -> None:
     folders, checkpoint = folders_and_model(__doc__)
     null = LABEL_INDEX[NULL_LABEL]
     for folder in folders:
-        ends, in_slow_end, early = [], 0, 0
+        ends, in_slow_end, early, progress, speed_share = [], 0, 0, [], []
         for s in load_sequences([folder], checkpoint.rate_hz, checkpoint.feature_config, 1):
-            found, segments = slow_ends(s.name)
+            found, segments, (t, speeds) = slow_ends(s.name)
             ends += found
             for time, _, after, truth, *_ in false_switches(
                 s.sample_t, s.sample_labels, decide(checkpoint, s)
@@ -81,10 +86,14 @@ def main() -> None:
                 label = next((k for k, v in LABEL_INDEX.items() if v == truth), None)
                 if after != null or label not in segments:
                     continue
-                for start, last, end in segments[label]:
+                for start, last, end, peak in segments[label]:
                     if start <= time <= end:
                         early += 1
                         in_slow_end += time > last
+                        if time <= last:
+                            i = min(int(np.searchsorted(t, time)), len(t) - 1)
+                            progress.append((time - start) / max(end - start, 1e-9))
+                            speed_share.append(speeds[label][i] / peak)
         length = np.array([e[0] for e in ends])
         long = length > 0.15
         moving = np.array([e[1] for e in ends])
@@ -97,6 +106,12 @@ def main() -> None:
             f"{100 * STILL:.0f} % (a correction), the rest still (a dwell); false switches to "
             f"null inside a seek: {early}, {in_slow_end} of them in that slow end"
         )
+        if progress:
+            p, v = np.percentile(progress, [25, 50, 75]), np.percentile(speed_share, [25, 50, 75])
+            print(
+                f"  the others: at {p[0]:.2f} / {p[1]:.2f} / {p[2]:.2f} of the seek's time, "
+                f"the hand at {v[0]:.2f} / {v[1]:.2f} / {v[2]:.2f} of its peak speed"
+            )
 
 
 if __name__ == "__main__":
