@@ -335,3 +335,5 @@ python "$R4/false_switches.py" A_test B_test C_test scen_cl --model model_ABCS_h
   > "$K/seek4_false_switches.txt"
 python "$K/seeking_ends.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
   > "$K/seeking_ends_h64.txt"
+python "$K/early_calls_before.py" B_test scen_cl --model model_ABCS_h64.npz \
+  > "$K/early_calls_before_h64.txt"
