@@ -337,3 +337,5 @@ python "$K/seeking_ends.py" A_test B_test C_test scen_cl --model model_ABCS_h64.
   > "$K/seeking_ends_h64.txt"
 python "$K/early_calls_before.py" B_test scen_cl --model model_ABCS_h64.npz \
   > "$K/early_calls_before_h64.txt"
+python "$DOCS/decision/null_debounce.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
+  > "$DOCS/decision/null_debounce_h64.txt"

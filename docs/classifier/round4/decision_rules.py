@@ -34,6 +34,25 @@ def debounce(candidates: np.ndarray, ticks: int, initial: int) -> np.ndarray:
     return out
 
 
+def rule_cell(folder: str, seqs: list, votes: list, decide_ticks) -> str:
+    """``folder: core accuracy, onset median, false switches/min`` of the decisions
+    ``decide_ticks(voted)`` (per model-clock tick, from each sequence's voted
+    probabilities), as ``evaluate-classifier`` counts them (``null`` before the first
+    tick)."""
+    null = LABEL_INDEX[NULL_LABEL]
+    decided = []
+    for s, voted in zip(seqs, votes):
+        decisions = np.append(decide_ticks(voted), null)
+        padded = np.vstack([voted, np.full((1, voted.shape[1]), 1.0 / voted.shape[1])])
+        decided.append((decisions[s.sample_tick], padded[s.sample_tick]))
+    m = evaluate._metrics(seqs, decided, 0.0)
+    return (
+        f"{folder}: {100 * m['core_accuracy']:.1f} %, "
+        f"{m['onset_latency_ms']['median']:.0f} ms, "
+        f"{m['false_switches_per_min']:.1f}/min"
+    )
+
+
 def main() -> None:
     folders, ck = folders_and_model(__doc__)
     null = LABEL_INDEX[NULL_LABEL]
@@ -45,23 +64,13 @@ def main() -> None:
     per_step = {
         f: [lstm_sequence(ck.weights, normalised(s)) for s in seqs] for f, seqs in sets.items()
     }
-    n_classes = ck.weights.n_classes
     for window in WINDOWS:
         for ticks in DEBOUNCES:
             cells = [f"vote {window} + debounce {ticks}"]
             for f, seqs in sets.items():
-                decided = []
-                for s, p in zip(seqs, per_step[f]):
-                    voted = vote(p, window)
-                    decisions = np.append(debounce(voted.argmax(axis=1), ticks, null), null)
-                    voted = np.vstack([voted, np.full((1, n_classes), 1.0 / n_classes)])
-                    decided.append((decisions[s.sample_tick], voted[s.sample_tick]))
-                m = evaluate._metrics(seqs, decided, 0.0)
-                cells.append(
-                    f"{f}: {100 * m['core_accuracy']:.1f} %, "
-                    f"{m['onset_latency_ms']['median']:.0f} ms, "
-                    f"{m['false_switches_per_min']:.1f}/min"
-                )
+                votes = [vote(p, window) for p in per_step[f]]
+                rule = lambda v, d=ticks: debounce(v.argmax(axis=1), d, null)  # noqa: E731
+                cells.append(rule_cell(f, seqs, votes, rule))
             print(" | ".join(cells), flush=True)
 
 
