@@ -28,6 +28,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+MAX_TICKS = 1_000_000  # per configuration: about an hour of both versions' ticks
 BLOCK_TICKS = 500  # as qp_bimanual.bench: the first tick of a block runs with cold caches
 # (the versions take turns on each configuration's block: a turn lasts ~0.1 s)
 
@@ -55,12 +56,16 @@ sys.meta_path.insert(0, TreeFinder)
 from qp_bimanual import bench
 
 ticks, robots, actions = json.loads(sys.argv[1])
-configs = [c for c in bench._configurations(robots) if not actions or c[2] in actions]
-takes_model = "model" in inspect.signature(bench._Bench.__init__).parameters
-total = ticks + bench.WARMUP_TICKS
-benches = [
-    bench._Bench(*c, total, 0, *((None,) if takes_model else ())) for c in configs
-]
+try:  # a bad robot name or record: one line, not a traceback
+    configs = [c for c in bench._configurations(robots) if not actions or c[2] in actions]
+    takes_model = "model" in inspect.signature(bench._Bench.__init__).parameters
+    total = ticks + bench.WARMUP_TICKS
+    benches = [
+        bench._Bench(*c, total, 0, *((None,) if takes_model else ())) for c in configs
+    ]
+except Exception as exc:
+    print(f"{tree}: {type(exc).__name__}: {exc}", file=sys.stderr)
+    sys.exit(2)
 gc.collect()
 print("ready", flush=True)
 for line in sys.stdin:
@@ -90,17 +95,33 @@ def _start(
     )  # fmt: skip
 
 
-def _expect(worker: subprocess.Popen, word: str) -> None:
+def _ticks(text: str) -> int:
+    """argparse ``type=``: timed ticks per configuration, 1 … MAX_TICKS."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if not 1 <= value <= MAX_TICKS:
+        raise argparse.ArgumentTypeError(f"expected 1 to {MAX_TICKS} ticks, got {value}")
+    return value
+
+
+def _fail(message: str) -> None:
+    print(f"bench_before_after: error: {message}", file=sys.stderr)
+    raise SystemExit(2)
+
+
+def _expect(name: str, worker: subprocess.Popen, word: str) -> None:
     line = worker.stdout.readline().strip()
     if line != word:
-        raise SystemExit(f"benchmark worker said {line!r} (expected {word!r}); see its stderr")
+        _fail(f"the {name} version's worker stopped (its error is printed above)")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--before", type=Path, required=True, help="source tree of the old version")
     parser.add_argument("--after", type=Path, default=Path(__file__).resolve().parents[1])
-    parser.add_argument("--ticks", type=int, default=4000, help="timed ticks per configuration")
+    parser.add_argument("--ticks", type=_ticks, default=4000, help="timed ticks per configuration")
     parser.add_argument("--robots", nargs="*", default=["qpb-torso"])
     parser.add_argument("--actions", nargs="*", default=[], help="only these actions")
     parser.add_argument("--json", type=Path, help="write both versions' results here")
@@ -110,6 +131,13 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(
                 f"{name} {path}: not a source tree of this project (no qp_bimanual/bench.py)"
             )
+    if args.json is not None:  # checked before the run, not after it
+        if args.json.is_dir():
+            parser.error(f"--json {args.json}: is a folder")
+        try:
+            args.json.parent.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            parser.error(f"--json {args.json}: {exc.strerror} ({exc.filename})")
     workers = {
         name: _start(path, args.ticks, args.robots, args.actions)
         for name, path in (("before", args.before), ("after", args.after))
@@ -117,20 +145,22 @@ def main(argv: list[str] | None = None) -> int:
     counts = set()
     modules = {}
     for name, worker in workers.items():
-        _expect(worker, "ready")
+        _expect(name, worker, "ready")
         worker.stdin.write("modules\n")
         worker.stdin.flush()
         modules[name] = json.loads(worker.stdout.readline())
         tree = (args.before if name == "before" else args.after).resolve()
         strays = [f for f in modules[name] if not Path(f).resolve().is_relative_to(tree)]
         if strays:
-            raise SystemExit(f"the {name} version imported code from outside {tree}: {strays[:3]}")
+            _fail(f"the {name} version imported code from outside {tree}: {strays[:3]}")
         worker.stdin.write("count\n")
         worker.stdin.flush()
         counts.add(worker.stdout.readline().strip())
     if len(counts) != 1:
-        raise SystemExit(f"the two versions build different configurations ({counts})")
+        _fail(f"the two versions build different configurations ({sorted(counts)})")
     n_configs = int(counts.pop())
+    if not n_configs:
+        _fail(f"no configuration runs --actions {' '.join(args.actions)} (see qp_bimanual.bench)")
     total = args.ticks + 100  # bench.WARMUP_TICKS in both versions
     order = ["before", "after"]
     for start in range(0, total, BLOCK_TICKS):
@@ -138,7 +168,7 @@ def main(argv: list[str] | None = None) -> int:
             for name in order:
                 workers[name].stdin.write(f"run {config} {min(BLOCK_TICKS, total - start)}\n")
                 workers[name].stdin.flush()
-                _expect(workers[name], "ok")
+                _expect(name, workers[name], "ok")
             order.reverse()
     results = {}
     for name, worker in workers.items():

@@ -10,6 +10,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 SCRIPT = ROOT / "benchmarks" / "bench_before_after.py"
 
@@ -48,3 +50,26 @@ def test_a_folder_that_is_not_a_source_tree_is_refused(tmp_path) -> None:
     )  # fmt: skip
     assert run.returncode == 2
     assert str(tmp_path) in run.stderr and "qp_bimanual/bench.py" in run.stderr
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--ticks", "0"], "--ticks"),
+        (["--ticks", "1e9"], "--ticks"),
+        (["--ticks", "10", "--actions", "juggling"], "no configuration runs --actions juggling"),
+        (["--robots", "nosuch"], "unknown robot 'nosuch'"),
+        (["--json", "{tmp}"], "is a folder"),
+        (["--json", "{tmp}/f.txt/out.json"], "--json"),
+    ],
+)
+def test_bad_settings_are_refused_before_the_run(tmp_path, args, message) -> None:
+    """Exit 2 with the problem named, no traceback (also from a worker)."""
+    (tmp_path / "f.txt").write_text("x")
+    args = [a.replace("{tmp}", str(tmp_path)) for a in args]
+    run = subprocess.run(
+        [sys.executable, str(SCRIPT), "--before", str(ROOT), *args],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert run.returncode == 2, run.stderr
+    assert message in run.stderr and "Traceback" not in run.stderr

@@ -28,11 +28,11 @@ from false_switches import false_switches, folders_and_model  # noqa: E402
 from qp_bimanual.actions import LABEL_INDEX, NULL_LABEL  # noqa: E402
 from qp_bimanual.classifier.dataset import load_sequences  # noqa: E402
 from qp_bimanual.classifier.evaluate import decide  # noqa: E402
+from qp_bimanual.hands import SIDES  # noqa: E402
 from qp_bimanual.input.trajectory_file import read_trajectory  # noqa: E402
 
 MOVING = 0.1  # [-] of the segment's peak speed: above it the reach is under way
 STILL = 0.02  # [-] of the peak: below it throughout, the slow end is a dwell
-SIDES = {"left": 0, "right": 1}  # the trajectory's hand index
 
 
 def _speed(t: np.ndarray, p: np.ndarray) -> np.ndarray:
@@ -55,9 +55,9 @@ def slow_ends(
     t, labels = trajectory.t, np.asarray(trajectory.labels)
     ends, segments = [], {}
     speeds = {}
-    for side, index in SIDES.items():
-        label = f"{side}_hand_seeking"
-        v = _speed(t, trajectory.position[:, index])
+    for side in SIDES:
+        label = f"{side.label}_hand_seeking"
+        v = _speed(t, trajectory.position[:, side])
         inside = labels == label
         edges = np.flatnonzero(np.diff(np.r_[0, inside.astype(int), 0]))
         for a, b in zip(edges[::2], edges[1::2]):
@@ -68,7 +68,7 @@ def slow_ends(
             moving = bool(b - last > 2 and v[last + 2 : b].max() > STILL * peak)
             ends.append((float(t[b - 1] - t[last]), moving))
             segments.setdefault(label, []).append((t[a], t[last], t[b - 1], peak))
-        speeds[f"{side}_hand_seeking"] = v
+        speeds[label] = v
     return ends, segments, (t, speeds)
 
 
