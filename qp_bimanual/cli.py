@@ -49,10 +49,11 @@ MAX_DISTANCE_M = 1.0  # [m] collision margin and trigger
 MAX_EPOCHS = 100_000
 MAX_AUGMENT = 100  # augmented copies per recording
 MODEL_HELP = (
-    "action classifier model: a .npz file or a packaged model's name, e.g. action_lstm_h64 "
-    "(default: the shipped model)"
+    "action classifier model: a .npz file or a packaged model's name (default: the "
+    "shipped model, action_lstm_h64; action_lstm has the paper's 30 units)"
 )
 MAX_HIDDEN_ARGUMENT = 1 << 20  # [units] parsed; TrainConfig refuses what a model file cannot hold
+MAX_SMOOTHING_ARGUMENT = 1e6  # parsed; TrainConfig refuses a λ that drowns the loss
 MAX_DATA_WEIGHT = 100  # times a weighted recording is drawn per training epoch
 MAX_BENCH_TICKS = 1_000_000
 
@@ -681,6 +682,7 @@ def cmd_train(args: argparse.Namespace) -> int:
         epochs=args.epochs,
         loss=args.loss,
         class_weights=tuple(chosen.get(a, 1.0) for a in ACTION_LABELS) if chosen else (),
+        smoothing=args.smoothing,
         seed=args.seed,
         rate_hz=rate_hz,
         vote_floor_seconds=vote_floor,
@@ -1119,6 +1121,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="LABEL=W",
         help="weight of that action's steps in the cross-entropy (--loss ce; repeatable; "
         "default 1), e.g. right_hand_seeking=2 for a class the model under-calls",
+    )
+    tr.add_argument(
+        "--smoothing",
+        type=_number(0.0, MAX_SMOOTHING_ARGUMENT),
+        default=0.0,
+        metavar="LAMBDA",
+        help="weight of the truncated smoothing loss on the per-step log-probabilities "
+        "(MS-TCN's, against flicker; default 0: none)",
     )
     tr.add_argument(
         "--init",

@@ -216,13 +216,14 @@ def test_bad_model_files_fail_clearly(tmp_path) -> None:
 
 
 def test_packaged_models_load_by_name_and_a_file_takes_precedence(tmp_path, monkeypatch) -> None:
-    """`--model action_lstm_h64` names the packaged 64-unit model; a file of that name in
-    the working folder is read instead; an unknown name fails naming the packaged ones."""
-    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, WIDE_MODEL, model_path
+    """`--model action_lstm_h64` names the packaged 64-unit model (the default) and
+    `--model action_lstm` the paper's 30 units; a file of that name in the working folder
+    is read instead; an unknown name fails naming the packaged ones."""
+    from qp_bimanual.classifier.checkpoint import DEFAULT_MODEL, PAPER_SIZE_MODEL, model_path
 
     monkeypatch.chdir(tmp_path)
-    assert model_path("action_lstm_h64") == WIDE_MODEL
-    assert model_path("action_lstm") == DEFAULT_MODEL
+    assert model_path("action_lstm_h64") == DEFAULT_MODEL
+    assert model_path("action_lstm") == PAPER_SIZE_MODEL
     assert load_checkpoint("action_lstm_h64").weights.hidden_size == 64
     assert load_checkpoint("action_lstm").weights.hidden_size == 30
     _random_checkpoint().save(tmp_path / "action_lstm_h64")  # np.savez adds .npz

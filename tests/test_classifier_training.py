@@ -281,3 +281,30 @@ def test_a_class_weight_makes_the_model_call_that_class_more() -> None:
         TrainConfig(loss="ce", class_weights=(1.0, 2.0))
     with pytest.raises(ConfigError, match="class_weights must be 7 numbers"):
         TrainConfig(loss="ce", class_weights=(0.0,) * 7)
+
+
+def test_the_smoothing_loss_is_the_truncated_squared_change_of_log_probabilities() -> None:
+    """The smoothing loss equals the NumPy mean over chunks, steps and classes of
+    min(|log p_t − log p_{t−1}|, τ)²; a change beyond τ adds no gradient, and the earlier
+    step gets none (it is held constant); λ out of range is refused."""
+    torch = pytest.importorskip("torch")
+    from qp_bimanual.classifier.train import SMOOTHING_CLIP, _smoothing_loss
+
+    generator = torch.Generator().manual_seed(0)
+    logits = (
+        3.0 * torch.randn(3, 40, 7, generator=generator, dtype=torch.float64)
+    ).requires_grad_()
+    log_p = torch.log_softmax(logits, -1).detach().numpy()
+    change = np.abs(np.diff(log_p, axis=1))
+    assert (change > SMOOTHING_CLIP).any() and (change < SMOOTHING_CLIP).any()  # both branches
+    expected = np.mean(np.minimum(change, SMOOTHING_CLIP) ** 2)
+    assert float(_smoothing_loss(torch, logits).detach()) == pytest.approx(expected, rel=1e-12)
+    # a two-step chunk: the gradient moves only the later step
+    two = torch.tensor(
+        [[[0.0, 1.0, 2.0], [2.0, 0.0, 1.0]]], dtype=torch.float64, requires_grad=True
+    )
+    _smoothing_loss(torch, two).backward()
+    assert torch.all(two.grad[0, 0] == 0.0) and torch.any(two.grad[0, 1] != 0.0)
+    for bad in (-0.1, 10.5, float("nan"), True, "1"):
+        with pytest.raises(ConfigError, match="smoothing must be a number in"):
+            TrainConfig(smoothing=bad)

@@ -339,3 +339,25 @@ python "$K/early_calls_before.py" B_test scen_cl --model model_ABCS_h64.npz \
   > "$K/early_calls_before_h64.txt"
 python "$DOCS/decision/null_debounce.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
   > "$DOCS/decision/null_debounce_h64.txt"
+# 12. Eleventh round: the 64-unit model (step 9's model_ABCS_h64.npz, packaged as
+#     action_lstm_h64) becomes the default; docs/study/reproduce.sh and
+#     docs/study/populations/reproduce.sh then remake every study file with it. What a
+#     reach's start looks like to the model, a decision with a fast path, and step 9's
+#     second stage again with MS-TCN's smoothing loss (`--smoothing`; not shipped).
+python "$DOCS/decision/onset_profile.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
+  > "$DOCS/decision/onset_profile_h64.txt"
+python "$DOCS/decision/fast_path.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
+  > "$DOCS/decision/fast_path_h64.txt"
+M="$DOCS/smoothing"
+mkdir -p "$M"
+for lam in 0.15 1; do
+  qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
+    --weight S_breakfast=5 --init model_ABC_h64.npz --loss ce --epochs 5 --learning-rate 1e-3 \
+    --augment 1 --smoothing $lam --threads 1 --jobs 1 --out model_ABCS_h64_smooth$lam.npz
+  for f in A B C; do
+    qp-bimanual evaluate-classifier --model model_ABCS_h64_smooth$lam.npz ${f}_test \
+      --json "$M/smooth${lam}_on_$f.json"
+  done
+  qp-bimanual evaluate-classifier --model model_ABCS_h64_smooth$lam.npz scen_cl --by-file \
+    --json "$M/smooth${lam}_on_scenarios.json"
+done

@@ -26,13 +26,14 @@ from qp_bimanual.guards import check_input_file, load_npz
 
 CHECKPOINT_FORMAT = "qp-bimanual/action-lstm/2"
 FORMAT_1 = "qp-bimanual/action-lstm/1"  # six paper features, statistics as arrays
-# The models shipped with the package (trained on simulated operators; docs/classifier):
-# the default (the paper's 30 hidden units) and the same recipe with 64 units, selectable
-# by name (``--model action_lstm_h64``).
+# The models shipped with the package (trained on simulated operators; docs/classifier),
+# both the paper's single-layer LSTM by one recipe, selectable by name (``--model NAME``):
+# the default with 64 hidden units (issue 12, eleventh round: better on every held-out
+# family and scenario) and ``action_lstm`` with the paper's 30.
 PACKAGED_MODELS = Path(__file__).resolve().parent / "models"
-DEFAULT_MODEL = PACKAGED_MODELS / "action_lstm.npz"
-WIDE_MODEL = PACKAGED_MODELS / "action_lstm_h64.npz"
-HIDDEN_SIZE = 30  # SPEC section 4
+DEFAULT_MODEL = PACKAGED_MODELS / "action_lstm_h64.npz"
+PAPER_SIZE_MODEL = PACKAGED_MODELS / "action_lstm.npz"
+HIDDEN_SIZE = 30  # SPEC section 4: `train`'s default (the shipped model used --hidden 64)
 _WEIGHTS = ("w_ih", "w_hh", "b", "w_out", "b_out")
 
 

@@ -42,6 +42,8 @@ from qp_bimanual.errors import ConfigError
 from qp_bimanual.features import FeatureConfig
 
 LOSSES = ("mse", "ce", "vote")
+SMOOTHING_CLIP = 4.0  # τ of the smoothing loss, in log-probability (MS-TCN's choice)
+MAX_SMOOTHING = 10.0  # λ above this drowns the classification loss
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,11 @@ class TrainConfig:
             under-calls can count more. (Measured on seeking, the weakest class: its
             recall rises and the errors move to the classes it borders, docs/classifier,
             tenth round.)
+        smoothing: λ of the truncated smoothing loss added to the classification loss
+            (Farha & Gall's MS-TCN, CVPR 2019, against over-segmentation: an output that
+            changes without evidence), λ · mean over steps and classes of
+            min(|log p_t − log p_{t−1}|, τ)², τ = :data:`SMOOTHING_CLIP`, the previous
+            step's log-probabilities held constant (0: none).
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
@@ -96,6 +103,7 @@ class TrainConfig:
     vote_floor_seconds: float = 0.0
     hidden_size: int = HIDDEN_SIZE
     class_weights: tuple[float, ...] = ()
+    smoothing: float = 0.0
     seed: int = 0
     threads: int = 2
 
@@ -117,6 +125,16 @@ class TrainConfig:
                     f"TrainConfig.class_weights weight the cross-entropy: use loss 'ce', "
                     f"not {self.loss!r}"
                 )
+        smoothing = self.smoothing
+        if (
+            isinstance(smoothing, bool)
+            or not isinstance(smoothing, (int, float))
+            or not (0.0 <= smoothing <= MAX_SMOOTHING)
+        ):
+            raise ConfigError(
+                f"TrainConfig.smoothing must be a number in [0, {MAX_SMOOTHING:g}], got "
+                f"{smoothing!r}"
+            )
         for name in ("epochs", "batch_size", "threads", "hidden_size"):
             if not (isinstance(getattr(self, name), int) and getattr(self, name) >= 1):
                 raise ConfigError(f"TrainConfig.{name} must be an integer >= 1")
@@ -207,6 +225,15 @@ def _vote_loss(torch: object, logits: object, target: object, mask: object, wind
     voted = (total - behind) / steps[None, :, None]
     picked = voted[mask].gather(-1, target[mask][:, None])[:, 0]
     return -torch.log(picked.clamp_min(1e-12)).mean()
+
+
+def _smoothing_loss(torch: object, logits: object) -> object:
+    """Truncated mean squared change of the per-step log-probabilities between
+    consecutive steps (:attr:`TrainConfig.smoothing`), the earlier step held constant
+    (a gradient only moves the later step toward it)."""
+    log_p = torch.log_softmax(logits, -1)
+    change = (log_p[:, 1:] - log_p[:, :-1].detach()).abs().clamp(max=SMOOTHING_CLIP)
+    return (change**2).mean()
 
 
 def train(
@@ -302,6 +329,8 @@ def train(
             else:
                 onehot = torch.nn.functional.one_hot(target[mask], len(ACTION_LABELS))
                 loss = ((torch.softmax(logits[mask], -1) - onehot) ** 2).sum(-1).mean()
+            if config.smoothing > 0.0:
+                loss = loss + config.smoothing * _smoothing_loss(torch, logits)
             optimiser.zero_grad()
             loss.backward()
             torch.nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
