@@ -86,7 +86,10 @@ class TrainConfig:
             (Farha & Gall's MS-TCN, CVPR 2019, against over-segmentation: an output that
             changes without evidence), λ · mean over steps and classes of
             min(|log p_t − log p_{t−1}|, τ)², τ = :data:`SMOOTHING_CLIP`, the previous
-            step's log-probabilities held constant (0: none).
+            step's log-probabilities held constant (0: none). (Measured on the shipped
+            recipe's fine-tuning: at 0.15 no change beyond the run-to-run spread, at 1
+            slower outputs and more false switches on every test set, docs/classifier,
+            eleventh round.)
         seed: torch and NumPy seed.
         threads: torch CPU threads.
     """
