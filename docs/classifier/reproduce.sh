@@ -317,19 +317,22 @@ qp-bimanual evaluate-classifier --model model_ABCS_h64_opscratch.npz scen_cl --b
   --json "$H/h64_opscratch_on_scenarios.json"
 # 11. Tenth round: step 9's second stage again from model_ABC_h64.npz with the seeking
 #     classes' cross-entropy weighted ×2 and ×4 (`--class-weight`; not shipped).
-K="$DOCS/class_weight"
-mkdir -p "$K"
-for w in 2 4; do
+stage2_again() {  # NAME DIR OPTIONS...: step 9's second stage with OPTIONS, then evaluated
+  local name=$1 dir=$2; shift 2
+  mkdir -p "$dir"
   qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
     --weight S_breakfast=5 --init model_ABC_h64.npz --loss ce --epochs 5 --learning-rate 1e-3 \
-    --augment 1 --class-weight right_hand_seeking=$w --class-weight left_hand_seeking=$w \
-    --threads 1 --jobs 1 --out model_ABCS_h64_seek$w.npz
+    --augment 1 "$@" --threads 1 --jobs 1 --out model_ABCS_h64_$name.npz
   for f in A B C; do
-    qp-bimanual evaluate-classifier --model model_ABCS_h64_seek$w.npz ${f}_test \
-      --json "$K/seek${w}_on_$f.json"
+    qp-bimanual evaluate-classifier --model model_ABCS_h64_$name.npz ${f}_test \
+      --json "$dir/${name}_on_$f.json"
   done
-  qp-bimanual evaluate-classifier --model model_ABCS_h64_seek$w.npz scen_cl --by-file \
-    --json "$K/seek${w}_on_scenarios.json"
+  qp-bimanual evaluate-classifier --model model_ABCS_h64_$name.npz scen_cl --by-file \
+    --json "$dir/${name}_on_scenarios.json"
+}
+K="$DOCS/class_weight"
+for w in 2 4; do
+  stage2_again seek$w "$K" --class-weight right_hand_seeking=$w --class-weight left_hand_seeking=$w
 done
 python "$R4/false_switches.py" A_test B_test C_test scen_cl --model model_ABCS_h64_seek4.npz \
   > "$K/seek4_false_switches.txt"
@@ -348,16 +351,4 @@ python "$DOCS/decision/onset_profile.py" A_test B_test C_test scen_cl --model mo
   > "$DOCS/decision/onset_profile_h64.txt"
 python "$DOCS/decision/fast_path.py" A_test B_test C_test scen_cl --model model_ABCS_h64.npz \
   > "$DOCS/decision/fast_path_h64.txt"
-M="$DOCS/smoothing"
-mkdir -p "$M"
-for lam in 0.15 1; do
-  qp-bimanual train --data $A $B $C S_trash_bin S_open_bottle S_plates S_cups S_breakfast $W4 \
-    --weight S_breakfast=5 --init model_ABC_h64.npz --loss ce --epochs 5 --learning-rate 1e-3 \
-    --augment 1 --smoothing $lam --threads 1 --jobs 1 --out model_ABCS_h64_smooth$lam.npz
-  for f in A B C; do
-    qp-bimanual evaluate-classifier --model model_ABCS_h64_smooth$lam.npz ${f}_test \
-      --json "$M/smooth${lam}_on_$f.json"
-  done
-  qp-bimanual evaluate-classifier --model model_ABCS_h64_smooth$lam.npz scen_cl --by-file \
-    --json "$M/smooth${lam}_on_scenarios.json"
-done
+for lam in 0.15 1; do stage2_again smooth$lam "$DOCS/smoothing" --smoothing $lam; done

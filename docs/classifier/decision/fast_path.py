@@ -18,10 +18,9 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "round4"))
+from decision_rules import decisions_cell  # noqa: E402
 from false_switches import folders_and_model  # noqa: E402
 
-from qp_bimanual.actions import LABEL_INDEX, NULL_LABEL  # noqa: E402
-from qp_bimanual.classifier import evaluate  # noqa: E402
 from qp_bimanual.classifier.dataset import load_sequences  # noqa: E402
 from qp_bimanual.classifier.lstm import lstm_sequence, vote  # noqa: E402
 
@@ -50,18 +49,8 @@ def decide(per_step: np.ndarray, w: int, k: int, theta: float) -> tuple[np.ndarr
 
 def cell(seqs: list, per_step: list, w: int, k: int, theta: float) -> str:
     """Core accuracy, onset median and false switches per minute, as evaluated."""
-    null = LABEL_INDEX[NULL_LABEL]
-    decided = []
-    for s, p in zip(seqs, per_step):
-        decisions, voted = decide(p, w, k, theta)
-        decisions = np.append(decisions, null)  # null before the first tick
-        padded = np.vstack([voted, np.full((1, voted.shape[1]), 1.0 / voted.shape[1])])
-        decided.append((decisions[s.sample_tick], padded[s.sample_tick]))
-    m = evaluate._metrics(seqs, decided, 0.0)
-    return (
-        f"{100 * m['core_accuracy']:.1f} %, {m['onset_latency_ms']['median']:.0f} ms, "
-        f"{m['false_switches_per_min']:.1f}/min"
-    )
+    ruled = [decide(p, w, k, theta) for p in per_step]
+    return decisions_cell(seqs, [v for _, v in ruled], [d for d, _ in ruled])
 
 
 def main() -> None:

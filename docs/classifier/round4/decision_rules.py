@@ -34,23 +34,28 @@ def debounce(candidates: np.ndarray, ticks: int, initial: int) -> np.ndarray:
     return out
 
 
-def rule_cell(folder: str, seqs: list, votes: list, decide_ticks) -> str:
-    """``folder: core accuracy, onset median, false switches/min`` of the decisions
-    ``decide_ticks(voted)`` (per model-clock tick, from each sequence's voted
-    probabilities), as ``evaluate-classifier`` counts them (``null`` before the first
-    tick)."""
+def decisions_cell(seqs: list, votes: list, decisions: list) -> str:
+    """``core accuracy, onset median, false switches/min`` of fixed per-tick
+    ``decisions`` (with each sequence's voted probabilities), as ``evaluate-classifier``
+    counts them (``null`` before the first tick)."""
     null = LABEL_INDEX[NULL_LABEL]
     decided = []
-    for s, voted in zip(seqs, votes):
-        decisions = np.append(decide_ticks(voted), null)
+    for s, voted, ticks in zip(seqs, votes, decisions):
+        ticks = np.append(ticks, null)
         padded = np.vstack([voted, np.full((1, voted.shape[1]), 1.0 / voted.shape[1])])
-        decided.append((decisions[s.sample_tick], padded[s.sample_tick]))
+        decided.append((ticks[s.sample_tick], padded[s.sample_tick]))
     m = evaluate._metrics(seqs, decided, 0.0)
     return (
-        f"{folder}: {100 * m['core_accuracy']:.1f} %, "
+        f"{100 * m['core_accuracy']:.1f} %, "
         f"{m['onset_latency_ms']['median']:.0f} ms, "
         f"{m['false_switches_per_min']:.1f}/min"
     )
+
+
+def rule_cell(folder: str, seqs: list, votes: list, decide_ticks) -> str:
+    """``folder: ...`` (:func:`decisions_cell`) of the decisions ``decide_ticks(voted)``
+    (per model-clock tick, from each sequence's voted probabilities)."""
+    return f"{folder}: {decisions_cell(seqs, votes, [decide_ticks(v) for v in votes])}"
 
 
 def main() -> None:
