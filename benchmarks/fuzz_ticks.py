@@ -40,10 +40,10 @@ of the controller's own counters:
   ``outrun`` (late, and so was the chasing reference, an arm with the same velocity
   and acceleration limits: greedy differential IK, no planner, so this says the
   controller was not the slower of the two, not that no arm could); ``standoff``
-  (late, the chasing reference in time, but not once it keeps the least stand-off
-  from self-collision the controller keeps at rest, ``_least_standoff``: the goals
-  were in time only for an arm that comes closer to the margin than the controller's
-  collision rows let it); ``out_of_reach``
+  (late, the chasing reference in time, but not once it keeps the stand-off from
+  self-collision the controller's rows keep at rest, ``_pair_standoffs``, the least of
+  the pairs near contact: the goals were in time only for an arm that comes closer to
+  the margin than the controller's collision rows let it); ``out_of_reach``
   (the next burst came before the goals had been reachable for 0.5 s of a longer
   wait); ``interrupted`` (the next burst came first, under 0.5 s counted). Of the
   recovered, ``recovered_after_unreachable`` counts those on time only because
@@ -74,18 +74,19 @@ REACH_SHARE = 0.5  # [-]
 SLACK = 1e-9  # [rad]
 
 
-def _least_standoff(robot) -> float:
-    """[m] The least distance beyond the margin at which the controller's collision rows
-    hold a pair of the robot at rest: their linearisation buffer b + s·Σ_j c_ab,j
+def _pair_standoffs(robot) -> np.ndarray:
+    """(P,) [m] The distance beyond the margin at which the controller's collision rows
+    hold each pair of the robot at rest: their linearisation buffer b + s·Σ_j c_ab,j
     a_max,j dt² (:func:`~qp_bimanual.tasks.limits.braking_row_bounds`: the step box at
-    rest is ±a_max·dt²), least over the pairs."""
+    rest is ±a_max·dt²); from 2.1 mm (an upper arm and the torso) to 5.6 mm (hand to
+    hand) on the default robot."""
     from qp_bimanual.controller import ControllerConfig
     from qp_bimanual.safety import ClearanceMonitor
     from qp_bimanual.tasks.limits import LINEARISATION_BUFFER, LINEARISATION_SHARE
 
     a_step = robot.a_max * ControllerConfig().dt ** 2
     motion = ClearanceMonitor(robot).coefficients @ a_step  # (P,) [m]
-    return float(LINEARISATION_BUFFER + LINEARISATION_SHARE * motion.min())
+    return LINEARISATION_BUFFER + LINEARISATION_SHARE * motion
 
 
 class _Reach:
@@ -108,6 +109,7 @@ class _Reach:
         from qp_bimanual.controller import ControllerConfig
         from qp_bimanual.hands import SIDES
         from qp_bimanual.robot import load_robot
+        from qp_bimanual.safety import ClearanceMonitor
 
         self.robot = robot = load_robot("qpb-torso")
         self.solver = solver = placo.KinematicsSolver(robot.wrapper)
@@ -132,7 +134,10 @@ class _Reach:
         self.collisions = collisions
         solver.add_regularization_task(1e-6)
         self.infeasible = 0  # solves placo refused (hard rows infeasible from q)
-        self.standoff = _least_standoff(robot)  # [m]
+        self.pair_standoffs = _pair_standoffs(robot)  # (P,) [m]
+        self.standoff = float(self.pair_standoffs.min())  # [m] the least
+        self.trigger = robot.description.self_collision.trigger  # [m]
+        self.monitor = ClearanceMonitor(robot)  # the pairs' distances along a chase
 
     def run(self, q: np.ndarray, T_world_goal: np.ndarray) -> tuple[np.ndarray, bool]:
         """(configuration the reference ends at, whether every solve succeeded), from
@@ -168,8 +173,10 @@ class _Reach:
         a_max·dt² of the last, through the model's position bounds as the controller's
         backend does). It does not brake for the joint limits or the margin: where the
         acceleration bound leaves no step that keeps the margin it stops dead (the solve
-        again without that bound), which no real arm can. With ``standoff`` it keeps
-        :attr:`standoff` beyond the margin, the least the controller keeps.
+        again without that bound), which no real arm can. With ``standoff`` it keeps,
+        each tick, the least at-rest stand-off of the pairs then closer than the trigger
+        distance (:func:`_pair_standoffs`; placo takes one margin for all pairs, so the
+        least: never more than the controller keeps of any of them) beyond the margin.
         ``len(history)`` if it never gets there, 0 if placo refuses a solve (unproven:
         the wait counts against the controller)."""
         robot = self.robot
@@ -178,11 +185,13 @@ class _Reach:
         a_step = robot.a_max * self.solver.dt**2
         q, step = history[0][0].copy(), history[0][2].copy()
         robot.set_q(q)
-        self.collisions.self_collisions_margin = self.margin + (self.standoff if standoff else 0.0)
         try:
             for k, (_, goals, _) in enumerate(history[1:], start=1):
                 for task, T in zip(self.tasks, goals):
                     task.T_world_frame = T
+                self.collisions.self_collisions_margin = self.margin + (
+                    self.standoff_at(q) if standoff else 0.0
+                )
                 lower[robot.q_cols] = np.clip(q + step - a_step, robot.q_lower, robot.q_upper)
                 upper[robot.q_cols] = np.clip(q + step + a_step, robot.q_lower, robot.q_upper)
                 try:
@@ -203,6 +212,12 @@ class _Reach:
         finally:
             lower[robot.q_cols], upper[robot.q_cols] = robot.q_lower, robot.q_upper
             self.collisions.self_collisions_margin = self.margin
+
+    def standoff_at(self, q: np.ndarray) -> float:
+        """[m] The least at-rest stand-off of the pairs closer than the trigger distance
+        at ``q`` (the least of all pairs when none is)."""
+        near = self.monitor.distances_at(q) < self.trigger
+        return float(self.pair_standoffs[near].min()) if near.any() else self.standoff
 
     def _residual_now(self, T_world_goal: np.ndarray) -> float:
         """:meth:`residual` of the reference model's present configuration."""
@@ -449,6 +464,7 @@ def fuzz(seed: int, ticks: int, clearance_every: int = 1) -> dict:
             "holds": stats.holds,
             "non_finite_outputs": stats.non_finite_outputs,
             "clearance_fallbacks": stats.clearance_fallbacks,
+            "coordinated_brakes": stats.coordinated_brakes,
             "rejected_jumps": stats.rejected_jumps,
             "relatches": stats.relatches,
             "invalid_samples": stats.invalid_samples,

@@ -19,14 +19,22 @@ anyway, so a solver bug can never reach the robot. A hold or a failed solve ther
 decelerates within a_max instead of stopping dead.
 
 With self-collision avoidance on, the stage also keeps a second invariant: from every
-emitted state, braking every joint at its limit keeps the robot at least
-margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` clear at every tick until rest.
-It measures the command exactly over every checked pair
-(:class:`~qp_bimanual.safety.ClearanceMonitor`) and checks its braking path; a command
-that fails either is replaced by the braking step from the previous state, whose
-braking path is the previous one less a tick, so the invariant holds by induction
+emitted state there is a way to brake to rest that keeps the robot at least
+margin − :data:`~qp_bimanual.safety.CLEARANCE_TOLERANCE` clear at every tick: braking
+every joint at its limit, or (``coordinated_braking``) all joints together along the
+last step. It measures the command exactly over every checked pair
+(:class:`~qp_bimanual.safety.ClearanceMonitor`) and checks the braking paths; a command
+that fails is replaced by the next step of the braking that cleared the previous
+state, whose path is the previous one less a tick, so the invariant holds by induction
 from a clear start. The QP's linearised collision rows keep that fallback rare; the
 check makes the clearance hold whatever the solver did.
+
+Two braking paths, because the QP's rows judge a straight continuation of the step:
+braking every joint at its limit stops the slower joints first, and the path bends
+away from the step (near a body it dips by millimetres where the straight line does
+not), while braking together decelerates every joint but the one that needs longest to
+stop more gently than it could, and so may not be used near a joint limit
+(:func:`~qp_bimanual.safety.coordinated_braking_path`).
 """
 
 from __future__ import annotations
@@ -49,7 +57,7 @@ from qp_bimanual.hands import SIDES, HandFrame, Side
 from qp_bimanual.policy import AssistanceConfig, AssistancePolicy, MimicryWeights
 from qp_bimanual.retargeting import MimicryRetargeter, RetargetConfig
 from qp_bimanual.robot.loader import LoadedRobot
-from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor
+from qp_bimanual.safety import CLEARANCE_TOLERANCE, ClearanceMonitor, coordinated_braking_step
 from qp_bimanual.tasks import (
     JointAccelerationLimits,
     JointPositionLimits,
@@ -85,10 +93,14 @@ class ControllerConfig:
             (:func:`~qp_bimanual.tasks.braking_target`), so that acceleration-limited
             joints do not overshoot; about half of what the bundled robots' joints give
             at the hands near their ready postures.
-        braking_path_check: emit only commands from which braking every joint at its
-            limit stays clear of self-collision until rest, else the braking step
+        braking_path_check: emit only commands from which braking stays clear of
+            self-collision until rest, else the braking step
             (:meth:`~qp_bimanual.safety.ClearanceMonitor.braking_path_clear`); off,
             only the QP's linearised rows keep pairs apart (for comparison).
+        coordinated_braking: a command whose braking path with every joint at its limit
+            is not clear is still emitted if braking all joints together along its step
+            is (the fallback then follows that path); off, only the former counts (for
+            comparison).
         goal_noise: a negative control for experiments [m]: every tick, each engaged
             arm's mimicry goal position is offset by Gaussian noise of this RMS (3-D;
             σ = goal_noise/√3 per axis), independently per tick and arm, before the
@@ -108,6 +120,7 @@ class ControllerConfig:
     groove: GrooveConfig = field(default_factory=GrooveConfig)
     tracking_deceleration: tuple[float, float] = (3.0, 10.0)  # [m/s², rad/s²]
     braking_path_check: bool = True
+    coordinated_braking: bool = True
     goal_noise: float = 0.0  # [m] RMS, 3-D
     goal_noise_seed: int = 0
 
@@ -162,6 +175,7 @@ class LoopStats:
     acceleration_violations: int = 0  # joint-ticks, solver output above a_max·dt² change
     non_finite_outputs: int = 0  # ticks whose solver output was not finite (held)
     clearance_fallbacks: int = 0  # ticks a braking step replaced a command (see step)
+    coordinated_brakes: int = 0  # ticks emitted clear only by braking together (see step)
     clearance_violations: int = 0  # ticks emitted below margin − CLEARANCE_TOLERANCE
     min_clearance: float = math.inf  # [m] smallest clearance emitted (exact)
     rejected_jumps: int = 0  # hand samples absorbed as tracker jumps
@@ -236,21 +250,36 @@ class SharedController:
         self.stats = LoopStats()
         self.reset()
 
-    def reset(self, q: np.ndarray | None = None) -> None:
-        """Back to ``q`` (default: the ready posture) with the goals at the end effectors;
-        the arms engage at the next valid sample if ``auto_engage``, else stay clutched."""
+    def reset(self, q: np.ndarray | None = None, dq: np.ndarray | None = None) -> None:
+        """Back to ``q`` (default: the ready posture) moving at ``dq`` [rad/s] (default:
+        at rest; a robot's measured state, within its velocity limits) with the goals at
+        the end effectors; the arms engage at the next valid sample if ``auto_engage``,
+        else stay clutched."""
+        n = self.robot.n_joints
         q0 = self.robot.q_ready if q is None else np.asarray(q, dtype=float)
-        if q0.shape != (self.robot.n_joints,):
-            raise ConfigError(f"reset: q must have {self.robot.n_joints} entries, got {q0.shape}")
+        if q0.shape != (n,):
+            raise ConfigError(f"reset: q must have {n} entries, got {q0.shape}")
+        dq0 = np.zeros(n) if dq is None else np.asarray(dq, dtype=float)
+        if dq0.shape != (n,) or not np.all(np.abs(dq0) <= self.robot.v_max * (1.0 + 1e-9)):
+            raise ConfigError(
+                f"reset: dq must have {n} finite entries within the velocity limits "
+                f"v_max [rad/s], got {dq0!r}"
+            )
         self.q = np.clip(q0, self.robot.q_lower, self.robot.q_upper)
-        self.dq_step = np.zeros(self.robot.n_joints)  # [rad] last commanded step: at rest
+        self.dq_step = dq0 * self.config.dt  # [rad] last commanded step
         self.robot.set_q(self.q)
         if self.clearance is not None:
             self.clearance.reset()
-            # at rest the braking path is the posture itself
             floor = self.self_collision.margin - CLEARANCE_TOLERANCE
+            self._coordinated = False  # which braking path cleared the last state
+            # (at rest the braking path is the posture itself)
             self._can_brake = (
-                self.config.braking_path_check and self.clearance.clearance_at(self.q) >= floor
+                self.config.braking_path_check
+                and self.clearance.update(self.q) >= floor
+                and (
+                    not self.dq_step.any()
+                    or self._braking_clear(self.clearance, self.dq_step, floor)
+                )
             )
         self.backend.reset()
         self.T_world_ee = self._ee_poses()
@@ -284,6 +313,21 @@ class SharedController:
         self.clearance.update(self.q)  # free when the last command was measured
         gap = float(self.clearance.distances[self._hand_pairs].min())
         return gap - self.self_collision.margin
+
+    def _braking_clear(self, monitor: ClearanceMonitor, step: np.ndarray, floor: float) -> bool:
+        """Whether braking from the monitor's last configuration after ``step`` [rad]
+        stays ``floor`` [m] clear: each joint at its limit, else (``coordinated_braking``)
+        all together along the step. Remembers which, for the fallback."""
+        if monitor.braking_path_clear(step, self._a_step, floor):
+            self._coordinated = False
+            return True
+        if self.config.coordinated_braking and monitor.braking_path_clear(
+            step, self._a_step, floor, coordinated=True
+        ):
+            self._coordinated = True
+            self.stats.coordinated_brakes += 1
+            return True
+        return False
 
     def _ee_poses(self) -> np.ndarray:
         """(2, 4, 4) end-effector poses of the model's current configuration (from the
@@ -386,15 +430,22 @@ class SharedController:
             monitor = self.clearance
             clearance = monitor.update(q_cmd)
             floor = self.self_collision.margin - CLEARANCE_TOLERANCE
-            # Invariant (self._can_brake): braking from the emitted state keeps every
-            # tick at least `floor` clear. A command that keeps it is emitted; otherwise
-            # the braking step is, whose path is the last path less its first tick.
+            # Invariant (self._can_brake): braking from the emitted state (each joint at
+            # its limit, or all together: self._coordinated) keeps every tick at least
+            # `floor` clear. A command that keeps it is emitted; otherwise the next step
+            # of that braking is, whose path is the last path less its first tick.
+            check = self.config.braking_path_check
             safe = clearance >= floor and (
-                not self.config.braking_path_check
-                or monitor.braking_path_clear(q_cmd - q_prev, self._a_step, floor)
+                not check or self._braking_clear(monitor, q_cmd - q_prev, floor)
             )
             if not safe:
-                q_brake = q_prev + np.minimum(np.maximum(0.0, step_lower), step_upper)
+                if self._can_brake and self._coordinated:
+                    q_brake = q_prev + np.minimum(
+                        np.maximum(coordinated_braking_step(step_prev, self._a_step), step_lower),
+                        step_upper,
+                    )  # (inside the box already: the path was admissible)
+                else:
+                    q_brake = q_prev + np.minimum(np.maximum(0.0, step_lower), step_upper)
                 # without the invariant (a start or reset inside the margin, or the
                 # check off): the braking step only if it is clearer
                 if self._can_brake or monitor.clearance_at(q_brake) > clearance:
@@ -404,9 +455,10 @@ class SharedController:
                     stats.clearance_fallbacks += 1
                     safe = self._can_brake or (
                         clearance >= floor
-                        and monitor.braking_path_clear(q_cmd - q_prev, self._a_step, floor)
+                        and check
+                        and self._braking_clear(monitor, q_cmd - q_prev, floor)
                     )
-            self._can_brake = safe and self.config.braking_path_check
+            self._can_brake = safe and check
             stats.clearance_violations += clearance < floor
             stats.min_clearance = min(stats.min_clearance, clearance)
         self.q = q_cmd

@@ -62,7 +62,7 @@ import numpy as np
 
 from qp_bimanual.actions import ACTION_LABELS, NULL_LABEL
 from qp_bimanual.errors import ConfigError
-from qp_bimanual.geometry import pose_between
+from qp_bimanual.geometry import pose_between, pose_errors
 from qp_bimanual.hands import SIDES, Side
 from qp_bimanual.hold_onset import HoldOnset, MotionHistory
 from qp_bimanual.jit import kernel
@@ -96,15 +96,36 @@ class MimicryWeights:
         orientation: end-effector orientation weight  # [cost] / [rad]²
         regularization: joint-step weight  # [cost] / [rad]²
         posture: pull toward the ready posture  # [cost] / [rad]²; keep ≤ 1e-4 × position
+        posture_fade: (position [m], angle [rad]) lag of the end effectors behind their
+            goals at which the posture pull is off; ``None``: never off (for comparison).
+            The pull is w_posture · max(0, 1 − max_arms max(e_p / f_p, e_θ / f_θ)).
     """
 
     position: float = 1.0
     orientation: float = 1.0
     regularization: float = 1e-4
     posture: float = 1e-6
+    # Why it fades: against the step regularisation the pull moves the redundant joints
+    # by posture / regularization = 1 % of their distance from the ready posture a tick.
+    # That is the point while the hands are on their goals; while an arm catches up it
+    # competes with the catching up wherever the tracking error has almost no gradient
+    # (a stretched arm at its joint limits, the way out a waist turn away from the ready
+    # posture). In a recorded fuzz wait (tests/test_late_waits.py) such an arm fell
+    # 82 mm behind and took 1.40 s to its goal with the pull, 0.38 s with it faded.
+    posture_fade: tuple[float, float] | None = (0.01, math.radians(5.0))  # [m], [rad]
 
     def __post_init__(self) -> None:
         _check_nonnegative(self, ("position", "orientation", "regularization", "posture"))
+        fade = self.posture_fade
+        if fade is not None and not (
+            isinstance(fade, (tuple, list))
+            and len(fade) == 2
+            and all(isinstance(f, (int, float)) and math.isfinite(f) and f > 0 for f in fade)
+        ):
+            raise ConfigError(
+                f"MimicryWeights.posture_fade must be None or (position [m], angle [rad]) "
+                f"> 0, got {fade!r}"
+            )
 
 
 @dataclass(frozen=True)
@@ -389,6 +410,9 @@ class AssistancePolicy:
         ]
         if self_collision is not None:
             constraints.append(self_collision)
+        self.posture = Posture(
+            "ready_posture", q_target=robot.q_ready.copy(), weight=weights.posture
+        )
         self._task_set = TaskSet(
             tasks=[
                 *self.pose_tasks.values(),
@@ -396,7 +420,7 @@ class AssistancePolicy:
                 *self.velocity_tasks.values(),
                 self.fixed_offset,
                 Regularization("regularization", weight=weights.regularization),
-                Posture("ready_posture", q_target=robot.q_ready.copy(), weight=weights.posture),
+                self.posture,
             ],
             constraints=constraints,
         )
@@ -414,6 +438,15 @@ class AssistancePolicy:
         self._history = None if onset is None else MotionHistory(onset)
         # per side, while a hold brings its hand back to its pose at the movement onset
         self._hold_return: dict[Side, _HoldReturn | None] = dict.fromkeys(SIDES)
+
+    def _fade_posture(self, T_world_goal: np.ndarray, T_world_ee: np.ndarray) -> None:
+        """The posture pull of this tick: off while an end effector lags its pose
+        target (``MimicryWeights.posture_fade``)."""
+        fade = self.weights.posture_fade
+        if fade is None:
+            return
+        lag = _lag(T_world_ee, T_world_goal, fade[0], fade[1])
+        self.posture.weight = self.weights.posture * max(0.0, 1.0 - lag)
 
     def mode_of(self, action: str) -> str | None:
         """The mode key an action engages under the enable flags (None: mimicry)."""
@@ -521,6 +554,7 @@ class AssistancePolicy:
         if mode is None and self._idle:  # plain mimicry, every mode fully off: targets only
             for side, pose in self.pose_tasks.items():
                 pose.T_world_target = T_world_goal[side]
+            self._fade_posture(T_world_goal, T_world_ee)
             return PolicyOutput(self._task_set, T_world_goal, None, {}, None)
         if mode != self.mode:
             if mode is not None:
@@ -572,6 +606,7 @@ class AssistancePolicy:
                 self.config.hold_weight, blend[HOLD[side]], engaging=mode == HOLD[side]
             )
             self.velocity_tasks[side].weight = w_velocity
+        self._fade_posture(T_world_goal, T_world_ee)
         # the weights just set are the mimicry ones once every ramp is back at 0
         self._idle = mode is None and not any(ramp.values())
         return PolicyOutput(
@@ -581,3 +616,15 @@ class AssistancePolicy:
             blend={k: v for k, v in blend.items() if v > 0.0},
             arbitration=arbitration,
         )
+
+
+@kernel
+def _lag(T_ee: np.ndarray, T_goal: np.ndarray, position: float, angle: float) -> float:
+    """max over the end effectors of max(e_p / ``position``, e_θ / ``angle``): how far
+    they lag their goals (2, 4, 4) in units of the posture fade (compiled: NumPy's
+    reductions on 2-vectors cost microseconds each)."""
+    e_p, e_theta = pose_errors(T_ee, T_goal)
+    lag = 0.0
+    for i in range(len(e_p)):
+        lag = max(lag, e_p[i] / position, e_theta[i] / angle)
+    return lag

@@ -33,6 +33,7 @@ import numpy as np
 from qp_bimanual.deps import require
 from qp_bimanual.jit import kernel
 from qp_bimanual.robot.loader import LoadedRobot
+from qp_bimanual.tasks.limits import EMPTY_BOX_TOLERANCE
 
 # The QP meets its linearised rows with a buffer for the linearisation error; below
 # margin − tolerance a command is a clearance violation and the controller falls back.
@@ -202,12 +203,17 @@ class ClearanceMonitor:
         self._compute_all(q)
         return np.array([r.min_distance for r in self._results])
 
-    def braking_path_clear(self, step: np.ndarray, a_step: np.ndarray, floor: float) -> bool:
-        """Whether the robot, braking every joint at its limit from the last update's
-        configuration after the step ``step`` [rad], is at least ``floor`` [m] clear of
-        self-collision at every tick until it is at rest.
+    def braking_path_clear(
+        self, step: np.ndarray, a_step: np.ndarray, floor: float, coordinated: bool = False
+    ) -> bool:
+        """Whether the robot, braking from the last update's configuration after the
+        step ``step`` [rad], is at least ``floor`` [m] clear of self-collision at every
+        tick until it is at rest: every joint braking at its limit (:func:`braking_path`),
+        or with ``coordinated`` all joints together along the step
+        (:func:`coordinated_braking_path`; ``False`` where that path would leave the
+        joints' step box).
 
-        The path's ticks q_1 … q_K are :func:`braking_path` (``a_step`` = a_max·dt²
+        The path's ticks q_1 … q_K come from that function (``a_step`` = a_max·dt²
         [rad]). Each pair is certified at each tick from the configuration q_e at
         which it was last measured exactly (first the update's own) by its Lipschitz
         bound,
@@ -225,9 +231,17 @@ class ClearanceMonitor:
         pin, model, collision = self.pin, self._model, self._collision
         data, geometry_data = self._path_data, self._path_geometry_data
         q = self._q
-        if certified_to_rest(self.distances, self.coefficients, step, a_step, floor):
-            return True  # the common case, far from contact: no path needed
-        path = braking_path(q, step, a_step, self._q_min, self._q_max)
+        if coordinated:
+            path, admissible = coordinated_braking_path(q, step, a_step, self._q_min, self._q_max)
+            if not admissible:
+                return False
+            travel = np.abs(path[-1] - q) if len(path) else np.zeros(len(q))
+            if certified_by_travel(self.distances, self.coefficients, travel, floor):
+                return True
+        else:
+            if certified_to_rest(self.distances, self.coefficients, step, a_step, floor):
+                return True  # the common case, far from contact: no path needed
+            path = braking_path(q, step, a_step, self._q_min, self._q_max)
         distances = self.distances.copy()
         measured_at = np.full(len(distances), -1)  # each pair's q_e: −1 q, else a tick
         q_full = self._q_full_template.copy()
@@ -346,6 +360,61 @@ def braking_path(
 
 
 @kernel
+def coordinated_braking_path(
+    q: np.ndarray, step: np.ndarray, a_step: np.ndarray, q_min: np.ndarray, q_max: np.ndarray
+) -> tuple[np.ndarray, bool]:
+    """The configurations (K, n) of the ticks after ``q`` while all joints, whose last
+    step was ``step`` [rad], brake together along it, and whether that path is one the
+    controller may follow (``admissible``):
+
+        Δq_k = Δq · max(1 − k/T, 0),   T = max_j |Δq_j| / a_step_j,   k = 1 … ⌈T⌉ − 1,
+
+    ``a_step`` = a_max·dt² [rad]. Each joint decelerates by |Δq_j|/T ≤ a_step_j a tick,
+    so the path keeps the acceleration and velocity bounds, and it is a straight line in
+    joint space: the continuation of the step that the QP's linearised collision rows
+    judged, where braking each joint at its own limit (:func:`braking_path`) bends away
+    from it as the slower joints stop first. The path after one tick of it is this path
+    less its first tick (T becomes T − 1). It is admissible when every tick stays within
+    [q_min, q_max] and steps toward a limit no farther than the step box's braking bound
+    δ(room) = √(2·a_step·room) − a_step/2 allows (:class:`~qp_bimanual.tasks.StepBounds`),
+    so that each of its steps lies in the box of its tick: the joints far from their
+    limits brake more gently than they could, which near a limit they may not."""
+    n = len(q)
+    span = 0.0  # T [ticks]
+    for j in range(n):
+        if a_step[j] > 0.0:
+            span = max(span, abs(step[j]) / a_step[j])
+    ticks = max(int(math.ceil(min(span, 100_000.0) - 1e-9)) - 1, 0)
+    path = np.empty((ticks, n))
+    q_k = q.copy()
+    admissible = True
+    for k in range(1, ticks + 1):
+        share = 1.0 - k / span
+        for j in range(n):
+            s = step[j] * share
+            a = a_step[j]
+            room = q_max[j] - q_k[j] if s > 0.0 else q_k[j] - q_min[j]
+            brake = max(math.sqrt(2.0 * a * max(room, 0.0)) - 0.5 * a, 0.0)
+            if abs(s) > min(room, brake) + EMPTY_BOX_TOLERANCE:
+                admissible = False
+            q_k[j] += s
+            path[k - 1, j] = q_k[j]
+    return path, admissible
+
+
+@kernel
+def coordinated_braking_step(step: np.ndarray, a_step: np.ndarray) -> np.ndarray:
+    """The first step of :func:`coordinated_braking_path` after ``step`` [rad]:
+    Δq · max(1 − 1/T, 0), T = max_j |Δq_j| / a_step_j (zero from rest)."""
+    span = 0.0
+    for j in range(len(step)):
+        if a_step[j] > 0.0:
+            span = max(span, abs(step[j]) / a_step[j])
+    share = max(1.0 - 1.0 / span, 0.0) if span > 0.0 else 0.0
+    return step * share
+
+
+@kernel
 def certified_to_rest(
     distances: np.ndarray,
     lipschitz: np.ndarray,
@@ -357,7 +426,7 @@ def certified_to_rest(
     configuration with pair ``distances`` [m]: braking, joint j moves monotonically by
     at most D_j = Σ_k max(|Δq_j| − k·a_step_j, 0), so every tick is at least
     min_ab (d_ab − Σ_j c_ab,j D_j) clear."""
-    n_pairs, n = lipschitz.shape
+    n = lipschitz.shape[1]
     travel = np.empty(n)
     for j in range(n):
         speed, total = abs(step[j]), 0.0
@@ -365,6 +434,17 @@ def certified_to_rest(
             speed -= a_step[j]
             total += max(speed, 0.0)
         travel[j] = total
+    return certified_by_travel(distances, lipschitz, travel, floor)
+
+
+@kernel
+def certified_by_travel(
+    distances: np.ndarray, lipschitz: np.ndarray, travel: np.ndarray, floor: float
+) -> bool:
+    """Whether every pair stays at least ``floor`` [m] clear while each joint j moves by
+    at most D_j = ``travel[j]`` [rad] from the configuration of ``distances`` [m]:
+    min_ab (d_ab − Σ_j c_ab,j D_j) ≥ floor."""
+    n_pairs, n = lipschitz.shape
     for p in range(n_pairs):
         bound = distances[p]
         for j in range(n):

@@ -421,7 +421,13 @@ PENETRATION_RECOVERY = 0.2  # [-]
 # m how far the pair's witness points can move relative to each other this tick (their
 # sliding at the box's centre step plus Σ_j L_j (hi_j − lo_j)/2): the rows are linear in
 # Δq, the distance is not, least of all where a witness point slides over a box edge.
-# (benchmarks/fuzz_ticks.py, 400,000 ticks: without the m term 18 of the first 200,000
-# came below margin − 1 mm; with it 26 of 400,000, the closest 2.6 mm.)
+# The share was 0.5 while the rows alone kept the clearance (benchmarks/fuzz_ticks.py,
+# 400,000 ticks: without the m term 18 of the first 200,000 came below margin − 1 mm;
+# with it 26 of 400,000). Since the safety stage checks every command's braking path
+# exactly, the buffer only keeps that check's fallbacks rare, and it costs stand-off:
+# at rest (m = Σ_j L_j a_max,j dt², 2.4–16 mm by pair) each pair is held b beyond the
+# margin, which kept goals there out of reach. At 0.25, on 10⁶ fuzz ticks: braking
+# fallbacks 370 → 724, QP soft fallbacks 605 → 143, late recoveries 1 → 0, closest
+# 11.4 → 10.2 mm (docs/performance).
 LINEARISATION_BUFFER = 0.0015  # [m]
-LINEARISATION_SHARE = 0.5  # [-]
+LINEARISATION_SHARE = 0.25  # [-]

@@ -301,3 +301,52 @@ def test_goal_noise_is_the_documented_negative_control(default_robot) -> None:
     for bad in (-0.01, math.nan, 2.0):
         with pytest.raises(ConfigError, match="goal_noise"):
             ControllerConfig(goal_noise=bad)
+
+
+def test_the_posture_pull_fades_out_as_an_arm_lags_its_goal(default_robot) -> None:
+    """The posture weight is w · max(0, 1 − lag), lag = max over the arms of position
+    error / 10 mm and angle / 5° (MimicryWeights.posture_fade): full on the goals, half
+    at 5 mm or 2.5°, off from 10 mm; never faded with posture_fade None."""
+    from qp_bimanual.errors import ConfigError
+    from qp_bimanual.policy import MimicryWeights
+
+    shipped = MimicryWeights().posture_fade
+
+    def weight(offset_m: float, angle_rad: float, fade=shipped) -> float:
+        controller = SharedController(
+            default_robot, ControllerConfig(weights=MimicryWeights(posture_fade=fade))
+        )
+        T_ee = controller.T_world_ee
+        goals = T_ee.copy()
+        goals[Side.RIGHT, 0, 3] += offset_m
+        goals[Side.RIGHT, :3, :3] = (
+            axis_angle_to_matrix(np.array([0.0, 0.0, 1.0]), angle_rad) @ goals[Side.RIGHT, :3, :3]
+        )
+        controller.policy.step("null", goals, T_ee, 0.3, 0.01)
+        return controller.policy.posture.weight
+
+    w = MimicryWeights().posture
+    assert weight(0.0, 0.0) == pytest.approx(w)
+    assert weight(0.005, 0.0) == pytest.approx(0.5 * w)
+    assert weight(0.0, math.radians(2.5)) == pytest.approx(0.5 * w)
+    assert weight(0.003, math.radians(3.5)) == pytest.approx(0.3 * w)  # the larger lag
+    assert weight(0.012, 0.0) == 0.0
+    assert weight(0.05, 0.0, fade=None) == w
+    with pytest.raises(ConfigError, match="posture_fade"):
+        MimicryWeights(posture_fade=(0.01, -1.0))
+
+
+def test_reset_to_a_moving_state_continues_within_the_acceleration_bound(default_robot) -> None:
+    """reset(q, dq) starts from a moving robot: the first command's step differs from
+    dq·dt by at most a_max·dt²; a dq beyond the velocity limits is refused."""
+    from qp_bimanual.errors import ConfigError
+
+    controller = SharedController(default_robot, ControllerConfig())
+    dq = 0.5 * default_robot.v_max * np.sign(np.arange(default_robot.n_joints) % 3 - 1.0)
+    controller.reset(default_robot.q_ready, dq)
+    command = controller.step(hand_frame(0.0, REST_HANDS))
+    dt = controller.config.dt
+    assert np.all(np.abs(command.dq * dt - dq * dt) <= default_robot.a_max * dt * dt + 1e-12)
+    assert np.abs(command.dq).max() > 0.25 * default_robot.v_max.min()  # still moving
+    with pytest.raises(ConfigError, match="velocity limits"):
+        controller.reset(default_robot.q_ready, 2.0 * default_robot.v_max)

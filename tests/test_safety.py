@@ -291,11 +291,57 @@ def test_braking_path_is_the_braking_step_repeated(default_robot) -> None:
             assert not certified_to_rest(short, unit, step0, box.a_step, 0.01)
 
 
-def test_braking_path_check_is_exact_at_every_tick(default_robot) -> None:
+def test_coordinated_braking_is_a_straight_braking_inside_the_step_box(default_robot) -> None:
+    """coordinated_braking_path brakes all joints together along the step, Δq_k =
+    Δq (1 − k/T), each joint's step changing by at most a_max·dt² a tick and at rest
+    after it; its first step is coordinated_braking_step; the path after one tick of it
+    is the path less that tick; and it is admissible exactly when each of its steps lies
+    in StepBounds' box at its tick (both answers come up)."""
+    from qp_bimanual.safety import coordinated_braking_path, coordinated_braking_step
+
+    robot = default_robot
+    box = StepBounds(robot.q_lower, robot.q_upper, robot.v_max, robot.a_max, DT)
+    a = box.a_step
+    rng = np.random.default_rng(11)
+    admissible = []
+    for _ in range(200):
+        q = rng.uniform(robot.q_lower, robot.q_upper)
+        step = rng.uniform(-1.0, 1.0, robot.n_joints) * box.v_step * rng.uniform(0.05, 1.0)
+        j = rng.integers(robot.n_joints)  # one joint heading for a limit it is near
+        q[j] = (
+            robot.q_upper[j] - rng.uniform(0.0, 0.1)
+            if step[j] > 0
+            else robot.q_lower[j] + rng.uniform(0.0, 0.1)
+        )
+        path, ok = coordinated_braking_path(q, step, a, robot.q_lower, robot.q_upper)
+        span = np.max(np.abs(step) / a)
+        steps = np.diff(np.vstack([q, path]), axis=0)
+        assert len(path) == math.ceil(span) - 1
+        for k, s_k in enumerate(steps, start=1):
+            np.testing.assert_allclose(s_k, step * (1.0 - k / span), atol=1e-12)
+        changes = np.diff(np.vstack([step, steps, np.zeros(robot.n_joints)]), axis=0)
+        assert np.all(np.abs(changes) <= a + 1e-12)
+        if len(path):
+            np.testing.assert_allclose(coordinated_braking_step(step, a), steps[0], atol=1e-15)
+            tail, _ = coordinated_braking_path(path[0], steps[0], a, robot.q_lower, robot.q_upper)
+            np.testing.assert_allclose(tail, path[1:], atol=1e-9)
+        inside, q_k, s_prev = True, q, step
+        for s_k in steps:
+            lo, hi = box(q_k, s_prev)
+            inside &= bool(np.all(s_k >= lo - 1e-12) and np.all(s_k <= hi + 1e-12))
+            q_k, s_prev = q_k + s_k, s_k
+        assert ok == inside
+        admissible.append(ok)
+    assert 20 <= sum(admissible) <= len(admissible) - 20, sum(admissible)
+
+
+@pytest.mark.parametrize("coordinated", [False, True])
+def test_braking_path_check_is_exact_at_every_tick(default_robot, coordinated) -> None:
     """braking_path_clear certifies ticks with the Lipschitz bounds and measures the
     rest, and its answer equals measuring every tick of the path exactly (floors set
-    around each path's true minimum, so both answers come up often)."""
-    from qp_bimanual.safety import braking_path
+    around each path's true minimum, so both answers come up often), for either path
+    (an inadmissible coordinated path is never clear)."""
+    from qp_bimanual.safety import braking_path, coordinated_braking_path
 
     robot = default_robot
     monitor, exact = ClearanceMonitor(robot), ClearanceMonitor(robot)
@@ -305,24 +351,31 @@ def test_braking_path_check_is_exact_at_every_tick(default_robot) -> None:
     for _ in range(40):
         q = rng.uniform(0.7 * robot.q_lower, 0.7 * robot.q_upper)
         step = rng.uniform(-1.0, 1.0, robot.n_joints) * box.v_step
-        path = braking_path(q, step, box.a_step, robot.q_lower, robot.q_upper)
+        if coordinated:
+            path, admissible = coordinated_braking_path(
+                q, step, box.a_step, robot.q_lower, robot.q_upper
+            )
+        else:
+            path, admissible = braking_path(q, step, box.a_step, robot.q_lower, robot.q_upper), True
         lowest = min(exact.clearance_at(p) for p in path)
         # (the check is asked only of configurations that are clear themselves)
         floor = min(lowest + rng.uniform(-0.02, 0.02), monitor.update(q))
-        answer = monitor.braking_path_clear(step, box.a_step, floor)
-        assert answer == (lowest >= floor), (lowest, floor)
+        answer = monitor.braking_path_clear(step, box.a_step, floor, coordinated)
+        assert answer == (admissible and lowest >= floor), (lowest, floor, admissible)
         answers.append(answer)
     assert 10 <= sum(answers) <= len(answers) - 10, answers
 
 
-def test_the_braking_path_check_alone_keeps_the_clearance(default_robot) -> None:
+@pytest.mark.parametrize("coordinated", [False, True])
+def test_the_braking_path_check_alone_keeps_the_clearance(default_robot, coordinated) -> None:
     """With the QP's collision rows removed, hands swept through each other at speed
     drive the arms into each other, unless the braking-path check is on: then no tick
     comes below margin − tolerance, by the check alone (the negative control shows the
-    motion would collide)."""
+    motion would collide), with or without the coordinated braking path."""
     lowest = {}
     for check in (False, True):
-        controller = SharedController(default_robot, ControllerConfig(braking_path_check=check))
+        config = ControllerConfig(braking_path_check=check, coordinated_braking=coordinated)
+        controller = SharedController(default_robot, config)
         task_set = controller.policy._task_set  # the rows out: only the check is left
         task_set.constraints = [
             c for c in task_set.constraints if not isinstance(c, SelfCollisionAvoidance)
@@ -543,17 +596,20 @@ def test_each_collision_row_admits_the_step_that_separates_its_pair_fastest() ->
 
 def test_compiled_kernels_agree_with_their_python_source() -> None:
     """Each numba kernel on the tick's path (the safety layer's, the LSTM step and vote,
-    the feature stream, the retargeter's map, the tracking errors and the policy's
-    carry-keeping filter) gives what its plain-Python source gives (the source is what
-    QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
+    the feature stream, the retargeter's map, the tracking errors, the policy's
+    carry-keeping filter and posture fade) gives what its plain-Python source gives
+    (the source is what QP_BIMANUAL_NO_JIT=1 runs and what the docstrings state)."""
     from qp_bimanual.backends.qp import _collision_half_spaces, _half_spaces
     from qp_bimanual.classifier.lstm import _lstm_step, _online_tick, _vote_push
     from qp_bimanual.features import FeatureConfig, InvariantFeatureStream, _invariant_step
     from qp_bimanual.geometry import mapped_pose, pose_errors
-    from qp_bimanual.policy import _relative_motion
+    from qp_bimanual.policy import _lag, _relative_motion
     from qp_bimanual.safety import (
         braking_path,
+        certified_by_travel,
         certified_to_rest,
+        coordinated_braking_path,
+        coordinated_braking_step,
         distance_rows,
         first_uncertified,
     )
@@ -584,6 +640,12 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
         (_half_spaces, (J, distance, rng.normal(0, 1, n), np.arange(n) + 7, n + 7)),
         (braking_path, (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), box[3], box[0], box[1])),
         (certified_to_rest, (distance, np.abs(J), lo, box[3][:n], 0.01)),
+        (certified_by_travel, (distance, np.abs(J), np.abs(lo), 0.01)),
+        (
+            coordinated_braking_path,
+            (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), *box[3:], box[0], box[1]),
+        ),
+        (coordinated_braking_step, (rng.normal(0, 0.02, n), box[3])),
         (_lstm_step, (*(rng.normal(0, 0.5, s) for s in lstm_shapes), *lstm_state)),
         (
             first_uncertified,
@@ -640,6 +702,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     calls.append((_online_tick, (*weights, *scale, *state)))
     poses = np.array([pose, np.eye(4), pose @ pose])
     calls.append((pose_errors, (poses, poses[::-1].copy())))
+    calls.append((_lag, (poses[:2].copy(), poses[1:].copy(), 0.01, 0.087)))
     calls.append((mapped_pose, (pose, rng.normal(0, 1, 3), axis, 1.3, pose.T.copy(), np.eye(4))))
     stream = InvariantFeatureStream(FeatureConfig(feature_set="invariant"))
     for k in range(3):  # past the first sample, so the filters run

@@ -27,7 +27,8 @@ step is followed by a Gauss–Newton projection, Δq_c = argmin ‖Δq_c‖ s.t.
 Tasks are compiled once per name into placo tasks and then *updated* each tick
 (targets, weights, priorities); nothing is rebuilt per tick. A soft task at zero weight
 (a mode that is off, or a task absent from the tick's set) is taken out of the solver,
-which would still compute it, and re-created the next time it is switched on.
+which would still compute it, and re-created the next time it is switched on (not the
+posture, whose weight fades off and on as the arms lag their goals).
 
 Failure policy (a control loop must never crash nor emit an unsafe command):
 ``ok`` → on a solver failure retry with every hard task and constraint made soft
@@ -193,7 +194,7 @@ class _CompiledPosture(_Compiled):
         self,
         name: str,
         make: Callable[[], object],
-        remove: Callable[[object], None],
+        remove: Callable[[object], None] | None,
         joint_names: tuple[str, ...],
     ) -> None:
         super().__init__(name, make, remove)
@@ -525,8 +526,11 @@ class PlacoQPBackend:
                 f"{spec.name}: q_target has {len(spec.q_target)} entries, the robot has "
                 f"{self.robot.n_joints} controlled joints"
             )
+        # never taken out at zero weight: the pull fades off and on whenever an arm lags
+        # its goal (MimicryWeights.posture_fade), and re-creating it costs more than the
+        # ~1.5 µs placo spends on it at zero weight
         return _CompiledPosture(
-            spec.name, self.solver.add_joints_task, self.solver.remove_task, self.robot.joint_names
+            spec.name, self.solver.add_joints_task, None, self.robot.joint_names
         )
 
     def _make_self_collision(self, spec: SelfCollisionAvoidance) -> _Compiled:
