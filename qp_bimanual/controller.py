@@ -259,11 +259,14 @@ class SharedController:
         q0 = self.robot.q_ready if q is None else np.asarray(q, dtype=float)
         if q0.shape != (n,):
             raise ConfigError(f"reset: q must have {n} entries, got {q0.shape}")
-        dq0 = np.zeros(n) if dq is None else np.asarray(dq, dtype=float)
+        try:
+            dq0 = np.zeros(n) if dq is None else np.asarray(dq, dtype=float)
+        except (TypeError, ValueError):
+            dq0 = np.full(n, math.nan)  # refused below, with the value given
         if dq0.shape != (n,) or not np.all(np.abs(dq0) <= self.robot.v_max * (1.0 + 1e-9)):
             raise ConfigError(
                 f"reset: dq must have {n} finite entries within the velocity limits "
-                f"v_max [rad/s], got {dq0!r}"
+                f"v_max [rad/s], got {dq!r}"
             )
         self.q = np.clip(q0, self.robot.q_lower, self.robot.q_upper)
         self.dq_step = dq0 * self.config.dt  # [rad] last commanded step

@@ -380,10 +380,7 @@ def coordinated_braking_path(
     so that each of its steps lies in the box of its tick: the joints far from their
     limits brake more gently than they could, which near a limit they may not."""
     n = len(q)
-    span = 0.0  # T [ticks]
-    for j in range(n):
-        if a_step[j] > 0.0:
-            span = max(span, abs(step[j]) / a_step[j])
+    span = braking_span(step, a_step)  # T [ticks]
     ticks = max(int(math.ceil(min(span, 100_000.0) - 1e-9)) - 1, 0)
     path = np.empty((ticks, n))
     q_k = q.copy()
@@ -406,12 +403,20 @@ def coordinated_braking_path(
 def coordinated_braking_step(step: np.ndarray, a_step: np.ndarray) -> np.ndarray:
     """The first step of :func:`coordinated_braking_path` after ``step`` [rad]:
     Δq · max(1 − 1/T, 0), T = max_j |Δq_j| / a_step_j (zero from rest)."""
+    span = braking_span(step, a_step)
+    share = max(1.0 - 1.0 / span, 0.0) if span > 0.0 else 0.0
+    return step * share
+
+
+@kernel
+def braking_span(step: np.ndarray, a_step: np.ndarray) -> float:
+    """T = max_j |Δq_j| / a_step_j [ticks]: how long braking all joints together after
+    ``step`` [rad] takes at the decelerations ``a_step`` [rad]."""
     span = 0.0
     for j in range(len(step)):
         if a_step[j] > 0.0:
             span = max(span, abs(step[j]) / a_step[j])
-    share = max(1.0 - 1.0 / span, 0.0) if span > 0.0 else 0.0
-    return step * share
+    return span
 
 
 @kernel

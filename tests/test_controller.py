@@ -348,5 +348,6 @@ def test_reset_to_a_moving_state_continues_within_the_acceleration_bound(default
     dt = controller.config.dt
     assert np.all(np.abs(command.dq * dt - dq * dt) <= default_robot.a_max * dt * dt + 1e-12)
     assert np.abs(command.dq).max() > 0.25 * default_robot.v_max.min()  # still moving
-    with pytest.raises(ConfigError, match="velocity limits"):
-        controller.reset(default_robot.q_ready, 2.0 * default_robot.v_max)
+    for bad in (2.0 * default_robot.v_max, np.full(default_robot.n_joints, np.nan), "fast"):
+        with pytest.raises(ConfigError, match="velocity limits"):
+            controller.reset(default_robot.q_ready, bad)

@@ -606,6 +606,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
     from qp_bimanual.policy import _lag, _relative_motion
     from qp_bimanual.safety import (
         braking_path,
+        braking_span,
         certified_by_travel,
         certified_to_rest,
         coordinated_braking_path,
@@ -646,6 +647,7 @@ def test_compiled_kernels_agree_with_their_python_source() -> None:
             (rng.normal(0, 0.5, n), rng.normal(0, 0.02, n), *box[3:], box[0], box[1]),
         ),
         (coordinated_braking_step, (rng.normal(0, 0.02, n), box[3])),
+        (braking_span, (rng.normal(0, 0.02, n), box[3])),
         (_lstm_step, (*(rng.normal(0, 0.5, s) for s in lstm_shapes), *lstm_state)),
         (
             first_uncertified,
